@@ -1,0 +1,156 @@
+r"""Settings of the VO-MPC controller: horizon, periods, cost weights, solver choice.
+
+The cost of the paper's eq. (4) is discretised over the horizon $k = 1..N$ as
+
+$$
+J_i = \sum_{k=1}^{N} \Big( w_p \|p_k - (p_r(t_k) + d_i)\|^2
+      + w_v \|v_k - v_r(t_k)\|^2
+      + w_f \sum_j a_{ij} \|p_k - \hat p_{j,k} - (d_i - d_j)\|^2
+      + w_g\, x_k^T \operatorname{diag}(g)\, x_k \Big)
+      + \sum_{k=0}^{N-1} w_u \|\tau_k\|^2
+      + \rho \textstyle\sum s + \tfrac{\sigma}{2} \|s\|^2
+$$
+
+with the last stage's position and velocity weights multiplied by `terminal`. The
+tracking terms are eq. (6), the formation term eq. (5), the input term eq. (8); $g$ is the
+model's `stage_regularisation()` (the ASR's yaw rate) and $s$ the slack of the soft OCA
+rows of eq. (13).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field, fields, replace
+from typing import Any
+
+__all__ = ["BACKEND_NAMES", "CostWeights", "MPCSettings"]
+
+BACKEND_NAMES = ("direct", "qpsolvers", "cvxpy")
+
+
+def _check_positive(name: str, value: float, *, allow_zero: bool = False) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"{name} must be a number, got {value!r}")
+    if not math.isfinite(value):
+        raise ValueError(f"{name} must be finite, got {value!r}")
+    if value < 0 or (value == 0 and not allow_zero):
+        bound = "non-negative" if allow_zero else "positive"
+        raise ValueError(f"{name} must be {bound}, got {value!r}")
+
+
+@dataclass(frozen=True)
+class CostWeights:
+    """Weights of the discretised cost (module docstring); all non-negative.
+
+    The defaults were chosen on the paper's scenarios with the ASR model: position error in
+    metres dominates, the input term keeps ``|tau|`` well inside its 4.2 N bound in steady
+    state, and the slack weight makes the L1 penalty exact for the OCA rows met there.
+    """
+
+    position: float = 10.0
+    """``w_p`` [1/m^2]: formation-slot tracking, eq. (6)."""
+    velocity: float = 2.0
+    """``w_v`` [s^2/m^2]: tracking of the leader's velocity, eq. (6)."""
+    formation: float = 2.0
+    """``w_f`` [1/m^2]: relative position to each neighbour's prediction, eq. (5)."""
+    input: float = 0.05
+    """``w_u`` [1/N^2]: input energy, eq. (8)."""
+    regularisation: float = 1.0
+    """``w_g``: damping of states without a reference (the ASR's yaw rate)."""
+    terminal: float = 5.0
+    """Factor on the last stage's position and velocity weights."""
+    slack: float = 200.0
+    """``rho`` [s/m]: exact (L1) penalty on OCA slack."""
+    slack_quadratic: float = 1.0
+    """``sigma`` [s^2/m^2]: small quadratic on slack, so the QP is strictly convex."""
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            _check_positive(f"weights.{f.name}", getattr(self, f.name), allow_zero=True)
+        if self.terminal <= 0:
+            raise ValueError(f"weights.terminal must be positive, got {self.terminal!r}")
+
+
+@dataclass(frozen=True)
+class MPCSettings:
+    """Settings of one robot's VO-MPC (the paper's eq. 14 and Algorithm 1)."""
+
+    horizon: int = 20
+    """``N``: number of prediction steps."""
+    dt: float = 0.5
+    """Control period ``t_s`` [s]; also the period of the discretised dynamics."""
+    tau: float = 5.0
+    """VO time horizon ``t_h`` of eq. (11) [s]."""
+    weights: CostWeights = field(default_factory=CostWeights)
+    avoid_obstacles: bool = True
+    """Add the OCA rows of eq. (13) for every obstacle; off gives the paper's scenario-1 MPC."""
+    avoid_robots: bool = True
+    """Add reciprocal OCA rows between formation members."""
+    obstacle_responsibility: float = 1.0
+    """Share of the escape vector taken against a non-cooperative obstacle (the paper: 1)."""
+    robot_responsibility: float = 0.5
+    """Share taken against another robot running the same controller (ORCA: 1/2)."""
+    max_iterations: int = 1
+    """QPs per control step: 1 is the real-time iteration; more iterate the linearisation."""
+    iteration_tol: float = 1e-3
+    """Stop iterating when the largest change of the planned input is below this [N]."""
+    substeps: int = 0
+    """RK4 sub-steps per period in the prediction model; 0 uses the model's default."""
+    solver: str = "auto"
+    """Lower-case solver name, or ``"auto"`` to pick by problem size."""
+    backend: str = "direct"
+    """``"direct"`` (assembled matrices, native solver interfaces), ``"qpsolvers"`` (the
+    same matrices through qpsolvers) or ``"cvxpy"`` (the cvxpy problem with Parameters)."""
+    fallback_solvers: tuple[str, ...] = ("piqp", "osqp")
+    """Tried in order, on the ``direct`` backend, when the chosen solver fails."""
+    time_limit: float | None = None
+    """Wall-time limit of one QP solve [s]; ``None`` for none."""
+    halfplane_slots: int = 0
+    """OCA rows per horizon step kept in the compiled problem; 0 sizes them to the scene."""
+
+    def __post_init__(self) -> None:
+        for name in ("horizon", "max_iterations"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name} must be a positive integer, got {value!r}")
+        for name in ("substeps", "halfplane_slots"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+                raise ValueError(f"{name} must be a non-negative integer, got {value!r}")
+        _check_positive("dt", self.dt)
+        _check_positive("tau", self.tau)
+        _check_positive("iteration_tol", self.iteration_tol)
+        for name in ("obstacle_responsibility", "robot_responsibility"):
+            value = getattr(self, name)
+            _check_positive(name, value)
+            if value > 1:
+                raise ValueError(f"{name} must lie in (0, 1], got {value!r}")
+        if self.time_limit is not None:
+            _check_positive("time_limit", self.time_limit)
+        if not isinstance(self.weights, CostWeights):
+            raise ValueError(f"weights must be CostWeights, got {type(self.weights).__name__}")
+        if not isinstance(self.solver, str) or self.solver != self.solver.lower():
+            raise ValueError(f"solver must be a lower-case name, got {self.solver!r}")
+        if self.backend not in BACKEND_NAMES:
+            known = ", ".join(BACKEND_NAMES)
+            raise ValueError(f"backend must be one of {known}, got {self.backend!r}")
+        if isinstance(self.fallback_solvers, str) or not all(
+            isinstance(s, str) for s in self.fallback_solvers
+        ):
+            raise ValueError("fallback_solvers must be a sequence of solver names")
+        object.__setattr__(self, "fallback_solvers", tuple(self.fallback_solvers))
+
+    def with_changes(self, **changes: Any) -> MPCSettings:
+        """Return a copy with fields replaced; ``weights`` may be given as a mapping."""
+        weights = changes.get("weights")
+        if isinstance(weights, dict):
+            changes["weights"] = replace(self.weights, **weights)
+        return replace(self, **changes)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain nested mapping (for TOML export and content hashes)."""
+        data = asdict(self)
+        data["fallback_solvers"] = list(self.fallback_solvers)
+        if data["time_limit"] is None:
+            del data["time_limit"]
+        return data

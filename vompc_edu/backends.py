@@ -1,0 +1,531 @@
+"""Solver registry: one small unit per (backend, solver), chosen by lower-case name.
+
+Three backends solve the same QP (`vompc_edu.qp`):
+
+* `"direct"`: the matrices assembled by hand, handed to the solver's own Python API with
+  a persistent workspace (DAQP on the condensed form; OSQP and PIQP on the sparse form,
+  updated in place). The default, and the fast path.
+* `"qpsolvers"`: the same matrices through `qpsolvers.solve_problem`, so any installed
+  qpsolvers solver can be tried (dense solvers get the condensed form, sparse ones the
+  sparse form).
+* `"cvxpy"`: the `CvxpyFormulation`, solved by cvxpy calling the named solver.
+
+Every unit returns a `QPSolution` and never raises for a numerical failure: it reports a
+status. Inputs are checked finite before a solve; the answer is checked finite and
+feasible within `FEASIBILITY_TOL` after it. `"auto"` picks DAQP on the condensed form when
+the dense problem is small, PIQP on the sparse form otherwise.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+import time
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+
+from vompc_edu.qp import (
+    CondensedAssembler,
+    CvxpyFormulation,
+    QPStructure,
+    QuadraticProgram,
+    SparseAssembler,
+    StageData,
+)
+
+__all__ = [
+    "AUTO_DENSE_LIMIT",
+    "FEASIBILITY_TOL",
+    "QPSolution",
+    "QPSolver",
+    "UnknownSolverError",
+    "available_solvers",
+    "make_solver",
+    "resolve_solver",
+    "solver_table",
+]
+
+FEASIBILITY_TOL = 1e-4
+"""Largest accepted constraint violation of a returned point, relative to `1 + |rhs|`."""
+
+AUTO_DENSE_LIMIT = 100
+"""`"auto"` uses the dense (condensed) form up to this many variables `N nu + M`."""
+
+
+class UnknownSolverError(ValueError):
+    """A solver or backend name that is unknown or not installed; lists what is available."""
+
+
+@dataclass
+class QPSolution:
+    """What a solver unit returns for one step (never raised, always reported)."""
+
+    found: bool
+    status: str
+    """`"solved"`, or what went wrong: `"infeasible"`, `"max_iter"`, `"time_limit"`,
+    `"non_finite_input"`, `"non_finite_output"`, `"infeasible_point"`, `"no_solution"`,
+    `"error: ..."`."""
+    solver: str
+    backend: str
+    form: str
+    X: np.ndarray | None = None
+    """`(N+1, nx)` predicted states including `x0`."""
+    U: np.ndarray | None = None
+    """`(N, nu)` planned inputs [N]."""
+    s: np.ndarray | None = None
+    """`(M,)` slack of each half-plane source [m/s]."""
+    objective: float = math.nan
+    solve_time: float = 0.0
+    """Wall time of the solver call [s]."""
+    assemble_time: float = 0.0
+    """Wall time spent writing the QP (matrices or cvxpy Parameters) [s]."""
+    iterations: int | None = None
+
+
+def _installed(module: str) -> bool:
+    return importlib.util.find_spec(module) is not None
+
+
+class QPSolver:
+    """Base of a solver unit: holds the structure, the assembler and any warm-start state."""
+
+    backend: ClassVar[str] = ""
+    name: ClassVar[str] = ""
+    form: ClassVar[str] = "sparse"
+    module: ClassVar[str] = ""
+    description: ClassVar[str] = ""
+
+    def __init__(self, structure: QPStructure, time_limit: float | None = None) -> None:
+        self.structure = structure
+        self.time_limit = time_limit
+        self.assembler = (
+            CondensedAssembler(structure)
+            if self.form == "condensed"
+            else SparseAssembler(structure)
+        )
+        self.last_qp: QuadraticProgram | None = None
+
+    @classmethod
+    def installed(cls) -> bool:
+        """Whether the Python module this unit needs can be imported."""
+        return _installed(cls.module)
+
+    def _result(self, status: str, **kw) -> QPSolution:
+        return QPSolution(
+            found=status == "solved",
+            status=status,
+            solver=self.name,
+            backend=self.backend,
+            form=self.form,
+            **kw,
+        )
+
+    def solve(self, stage: StageData) -> QPSolution:
+        """Assemble, check, solve, check; a failure is a status, not an exception."""
+        t0 = time.perf_counter()
+        try:
+            stage.check_finite()
+        except ValueError:
+            return self._result("non_finite_input")
+        qp = self.assembler.assemble(stage)
+        self.last_qp = qp
+        t1 = time.perf_counter()
+        try:
+            z, status, iterations = self._solve_qp(qp)
+        except Exception as exc:  # a solver binding may raise anything
+            return self._result(
+                f"error: {type(exc).__name__}: {exc}".splitlines()[0][:200],
+                assemble_time=t1 - t0,
+                solve_time=time.perf_counter() - t1,
+            )
+        t2 = time.perf_counter()
+        timing = {"assemble_time": t1 - t0, "solve_time": t2 - t1, "iterations": iterations}
+        if self.time_limit is not None and t2 - t1 > self.time_limit and status == "solved":
+            status = "time_limit"
+        if status != "solved":
+            return self._result(status, **timing)
+        if z is None:
+            return self._result("no_solution", **timing)
+        status = check_point(qp, z)
+        if status != "solved":
+            return self._result(status, **timing)
+        X, U, s = self.assembler.unpack(z, stage)
+        return self._result("solved", X=X, U=U, s=s, objective=qp.objective(z), **timing)
+
+    def _solve_qp(self, qp: QuadraticProgram) -> tuple[np.ndarray | None, str, int | None]:
+        raise NotImplementedError
+
+
+def check_point(qp: QuadraticProgram, z: np.ndarray) -> str:
+    """`"solved"` if `z` is finite and feasible within `FEASIBILITY_TOL`, else why not."""
+    z = np.asarray(z, dtype=float)
+    if z.shape != (qp.n,) or not np.all(np.isfinite(z)):
+        return "non_finite_output"
+    res = qp.residuals(z)
+    scale = 1.0 + max(
+        float(np.max(np.abs(qp.b))) if qp.b is not None and qp.b.size else 0.0,
+        float(np.max(np.abs(qp.h))) if qp.h is not None and qp.h.size else 0.0,
+    )
+    if max(res.values()) > FEASIBILITY_TOL * scale:
+        return "infeasible_point"
+    return "solved"
+
+
+# ----------------------------------------------------------------------------- direct
+
+
+class DaqpDirect(QPSolver):
+    """DAQP (dual active set) on the condensed form, warm-started from the last active set."""
+
+    backend, name, form, module = "direct", "daqp", "condensed", "daqp"
+    description = "dual active-set, dense; condensed form; warm start from last active set"
+
+    def __init__(self, structure: QPStructure, time_limit: float | None = None) -> None:
+        super().__init__(structure, time_limit)
+        self._sense: np.ndarray | None = None
+
+    def _solve_qp(self, qp):
+        import daqp
+
+        bupper = np.concatenate([qp.ub, qp.h])
+        blower = np.concatenate([qp.lb, np.full(qp.h.size, -1e30)])
+        bupper[~np.isfinite(bupper)] = 1e30
+        sense = self._sense if self._sense is not None else np.zeros(bupper.size, dtype=np.int32)
+        opts = {} if self.time_limit is None else {"time_limit": float(self.time_limit)}
+        x, _fval, exitflag, info = daqp.solve(qp.P, qp.q, qp.G, bupper, blower, sense, **opts)
+        if exitflag == 1 or exitflag == 2:
+            lam = info.get("lam")
+            if lam is not None and lam.size == bupper.size:
+                self._sense = np.where(lam != 0, 1, 0).astype(np.int32)
+            return x, "solved", info.get("iterations")
+        self._sense = None
+        status = {
+            -1: "infeasible",
+            -2: "cycling",
+            -3: "unbounded",
+            -4: "max_iter",
+            -5: "non_finite_input",
+            -6: "time_limit",
+        }.get(exitflag, f"exitflag {exitflag}")
+        return None, status, info.get("iterations") if isinstance(info, dict) else None
+
+
+class OsqpDirect(QPSolver):
+    """OSQP on the sparse form, set up once and updated in place (warm-started ADMM)."""
+
+    backend, name, form, module = "direct", "osqp", "sparse", "osqp"
+    description = "ADMM, sparse; workspace updated in place; warm start on"
+    settings: ClassVar[dict] = {
+        "eps_abs": 1e-6,
+        "eps_rel": 1e-6,
+        "max_iter": 20000,
+        "polishing": True,
+        "verbose": False,
+        "warm_starting": True,
+    }
+
+    def __init__(self, structure: QPStructure, time_limit: float | None = None) -> None:
+        super().__init__(structure, time_limit)
+        self._solver = None
+
+    def _patterns(self, qp: QuadraticProgram) -> None:
+        """Permutations from the assembler's CSC data to OSQP's stacked matrices (once)."""
+        import scipy.sparse as sp
+
+        def ids(m, start):
+            out = m.copy()
+            out.data = np.arange(start + 1, start + m.nnz + 1, dtype=float)
+            return out
+
+        self._box = np.flatnonzero(np.isfinite(qp.lb) | np.isfinite(qp.ub))
+        nbox = self._box.size
+        nA, nG = qp.A.nnz, qp.G.nnz
+        eye = sp.csc_matrix(
+            (np.arange(nA + nG + 1, nA + nG + nbox + 1, dtype=float), (np.arange(nbox), self._box)),
+            shape=(nbox, qp.n),
+        )
+        stacked = sp.vstack([ids(qp.A, 0), ids(qp.G, nA), eye], format="csc")
+        stacked.sort_indices()
+        self._A_perm = stacked.data.astype(np.int64) - 1
+        self._A_template = stacked
+        upper = sp.triu(ids(qp.P, 0), format="csc")
+        upper.sort_indices()
+        self._P_perm = upper.data.astype(np.int64) - 1
+        self._P_template = upper
+        self._ones = np.ones(nbox)
+
+    def _solve_qp(self, qp):
+        import osqp
+
+        if self._solver is None:
+            self._patterns(qp)
+        Ax = np.concatenate([qp.A.data, qp.G.data, self._ones])[self._A_perm]
+        Px = qp.P.data[self._P_perm]
+        lo = np.concatenate([qp.b, np.full(qp.h.size, -np.inf), qp.lb[self._box]])
+        u = np.concatenate([qp.b, qp.h, qp.ub[self._box]])
+        if self._solver is None:
+            opts = dict(self.settings)
+            if self.time_limit is not None:
+                opts["time_limit"] = float(self.time_limit)
+            A = self._A_template.copy()
+            A.data = Ax
+            P = self._P_template.copy()
+            P.data = Px
+            solver = osqp.OSQP()
+            solver.setup(P, qp.q, A, lo, u, **opts)
+            self._solver = solver
+        else:
+            self._solver.update(Px=Px, q=qp.q, Ax=Ax, l=lo, u=u)
+        res = self._solver.solve(raise_error=False)
+        status = str(res.info.status).lower()
+        if res.info.status_val in (1, 2):  # solved, solved inaccurate
+            return res.x, "solved", int(res.info.iter)
+        if "time" in status:
+            return None, "time_limit", int(res.info.iter)
+        if "infeasible" in status:
+            return None, "infeasible", int(res.info.iter)
+        if "max" in status:
+            return None, "max_iter", int(res.info.iter)
+        return None, status.replace(" ", "_"), int(res.info.iter)
+
+
+class PiqpDirect(QPSolver):
+    """PIQP (proximal interior point) on the sparse form; set up once, then updated."""
+
+    backend, name, form, module = "direct", "piqp", "sparse", "piqp"
+    description = "proximal interior point, sparse; workspace updated in place"
+
+    def __init__(self, structure: QPStructure, time_limit: float | None = None) -> None:
+        super().__init__(structure, time_limit)
+        self._solver = None
+
+    def _solve_qp(self, qp):
+        import piqp
+
+        P = qp.P
+        lb = np.where(np.isfinite(qp.lb), qp.lb, -1e30)
+        ub = np.where(np.isfinite(qp.ub), qp.ub, 1e30)
+        h_l = np.full(qp.h.size, -1e30)
+        if self._solver is None:
+            solver = piqp.SparseSolver()
+            solver.settings.eps_abs = 1e-8
+            solver.settings.eps_rel = 1e-9
+            solver.settings.verbose = False
+            solver.setup(P, qp.q, qp.A, qp.b, qp.G, h_l, qp.h, lb, ub)
+            self._solver = solver
+        else:
+            self._solver.update(
+                P=P, c=qp.q, A=qp.A, b=qp.b, G=qp.G, h_l=h_l, h_u=qp.h, x_l=lb, x_u=ub
+            )
+        status = self._solver.solve()
+        info = self._solver.result.info
+        if status == piqp.PIQP_SOLVED:
+            return np.array(self._solver.result.x), "solved", int(info.iter)
+        self._solver = None  # a fresh set-up next time
+        name = {
+            piqp.PIQP_PRIMAL_INFEASIBLE: "infeasible",
+            piqp.PIQP_DUAL_INFEASIBLE: "unbounded",
+            piqp.PIQP_MAX_ITER_REACHED: "max_iter",
+        }.get(status, "numerics")
+        return None, name, int(info.iter)
+
+
+# -------------------------------------------------------------------------- qpsolvers
+
+_QPSOLVERS_OPTIONS = {
+    "osqp": {"eps_abs": 1e-6, "eps_rel": 1e-6, "max_iter": 20000, "polishing": True},
+    "piqp": {"eps_abs": 1e-8, "eps_rel": 1e-9},
+    "proxqp": {"eps_abs": 1e-9, "eps_rel": 0.0},
+    "scs": {"eps_abs": 1e-7, "eps_rel": 1e-7, "max_iters": 100000},
+    "clarabel": {},
+    "daqp": {},
+    "quadprog": {},
+    "highs": {},
+}
+"""Per-solver options on the qpsolvers backend; the tolerances the comparison tests state."""
+
+
+class QpsolversUnit(QPSolver):
+    """Any qpsolvers solver on the condensed (dense solvers) or sparse form."""
+
+    backend, module = "qpsolvers", "qpsolvers"
+    description = "qpsolvers.solve_problem on the assembled matrices"
+
+    def _solve_qp(self, qp):
+        import qpsolvers
+
+        problem = qp.to_qpsolvers()
+        opts = dict(_QPSOLVERS_OPTIONS.get(self.name, {}))
+        if self.time_limit is not None and self.name in ("osqp", "clarabel", "highs", "scs"):
+            opts["time_limit"] = float(self.time_limit)
+        sol = qpsolvers.solve_problem(problem, solver=self.name, **opts)
+        if not sol.found or sol.x is None:
+            return None, "no_solution", None
+        return np.asarray(sol.x, dtype=float), "solved", None
+
+
+def _qpsolvers_unit(solver: str) -> type[QPSolver]:
+    import qpsolvers
+
+    dense_only = solver in qpsolvers.dense_solvers and solver not in qpsolvers.sparse_solvers
+    return type(
+        f"Qpsolvers_{solver}",
+        (QpsolversUnit,),
+        {"name": solver, "form": "condensed" if dense_only or solver == "proxqp" else "sparse"},
+    )
+
+
+# ------------------------------------------------------------------------------ cvxpy
+
+_CVXPY_NAMES = {
+    "osqp": "OSQP",
+    "piqp": "PIQP",
+    "clarabel": "CLARABEL",
+    "daqp": "DAQP",
+    "proxqp": "PROXQP",
+    "scs": "SCS",
+    "highs": "HIGHS",
+    "ecos": "ECOS",
+    "gurobi": "GUROBI",
+    "mosek": "MOSEK",
+}
+_CVXPY_OPTIONS = {
+    "osqp": {"eps_abs": 1e-6, "eps_rel": 1e-6, "max_iter": 20000, "polish": True},
+    "scs": {"eps_abs": 1e-7, "eps_rel": 1e-7, "max_iters": 100000},
+    "piqp": {"eps_abs": 1e-8, "eps_rel": 1e-9},
+}
+
+
+class CvxpyUnit(QPSolver):
+    """cvxpy calling the named solver on the Parameter-based formulation."""
+
+    backend, form, module = "cvxpy", "cvxpy", "cvxpy"
+    description = "cvxpy problem compiled once with Parameters (DPP), re-solved"
+
+    def __init__(self, structure: QPStructure, time_limit: float | None = None) -> None:
+        self.structure = structure
+        self.time_limit = time_limit
+        self.formulation = CvxpyFormulation(structure)
+        self.assembler = None
+        self.last_qp = None
+
+    def solve(self, stage: StageData) -> QPSolution:
+        """Assign the Parameters and let cvxpy call the solver."""
+        import cvxpy as cp
+
+        t0 = time.perf_counter()
+        try:
+            stage.check_finite()
+        except ValueError:
+            return self._result("non_finite_input")
+        self.formulation.assign(stage)
+        t1 = time.perf_counter()
+        problem = self.formulation.problem
+        try:
+            problem.solve(
+                solver=_CVXPY_NAMES[self.name],
+                warm_start=self.name != "proxqp",
+                **_CVXPY_OPTIONS.get(self.name, {}),
+            )
+        except Exception as exc:
+            return self._result(
+                f"error: {type(exc).__name__}: {exc}".splitlines()[0][:200],
+                assemble_time=t1 - t0,
+                solve_time=time.perf_counter() - t1,
+            )
+        t2 = time.perf_counter()
+        timing = {"assemble_time": t1 - t0, "solve_time": t2 - t1}
+        if self.time_limit is not None and t2 - t1 > self.time_limit:
+            return self._result("time_limit", **timing)
+        if problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
+            return self._result(str(problem.status).replace(" ", "_"), **timing)
+        X, U, s = self.formulation.unpack()
+        if not (np.all(np.isfinite(X)) and np.all(np.isfinite(U)) and np.all(np.isfinite(s))):
+            return self._result("non_finite_output", **timing)
+        return self._result("solved", X=X, U=U, s=s, objective=float(problem.value), **timing)
+
+
+def _cvxpy_unit(solver: str) -> type[QPSolver]:
+    return type(f"Cvxpy_{solver}", (CvxpyUnit,), {"name": solver})
+
+
+# --------------------------------------------------------------------------- registry
+
+_DIRECT: dict[str, type[QPSolver]] = {u.name: u for u in (DaqpDirect, OsqpDirect, PiqpDirect)}
+
+
+def available_solvers(backend: str = "direct") -> tuple[str, ...]:
+    """Installed solver names on a backend, sorted."""
+    if backend == "direct":
+        return tuple(sorted(n for n, u in _DIRECT.items() if u.installed()))
+    if backend == "qpsolvers":
+        if not _installed("qpsolvers"):
+            return ()
+        import qpsolvers
+
+        return tuple(sorted(qpsolvers.available_solvers))
+    if backend == "cvxpy":
+        if not _installed("cvxpy"):
+            return ()
+        import cvxpy as cp
+
+        installed = set(cp.installed_solvers())
+        return tuple(sorted(n for n, c in _CVXPY_NAMES.items() if c in installed))
+    raise UnknownSolverError(f"unknown backend {backend!r} (known: direct, qpsolvers, cvxpy)")
+
+
+def solver_table() -> list[dict[str, str]]:
+    """One row per installed (backend, solver) with its QP form, for `vompc solvers`."""
+    rows = []
+    for backend in ("direct", "qpsolvers", "cvxpy"):
+        for name in available_solvers(backend):
+            unit = _unit(backend, name)
+            rows.append(
+                {
+                    "backend": backend,
+                    "solver": name,
+                    "form": unit.form,
+                    "description": unit.description,
+                }
+            )
+    return rows
+
+
+def resolve_solver(backend: str, solver: str, structure: QPStructure) -> str:
+    """The concrete solver name for `solver` (which may be `"auto"`), or UnknownSolverError."""
+    names = available_solvers(backend)
+    if solver == "auto":
+        dense_size = structure.n_inputs + structure.slots
+        preferred = ("daqp", "piqp", "osqp") if dense_size <= AUTO_DENSE_LIMIT else ("piqp", "osqp")
+        if backend == "cvxpy":
+            preferred = ("clarabel", "piqp", "osqp")
+        for name in preferred:
+            if name in names:
+                return name
+        if names:
+            return names[0]
+        raise UnknownSolverError(f"no solver is installed for backend {backend!r}")
+    if solver not in names:
+        shown = ", ".join(names) if names else "none"
+        raise UnknownSolverError(
+            f"unknown or missing solver {solver!r} for backend {backend!r} (available: {shown})"
+        )
+    return solver
+
+
+def _unit(backend: str, name: str) -> type[QPSolver]:
+    if backend == "direct":
+        return _DIRECT[name]
+    if backend == "qpsolvers":
+        return _qpsolvers_unit(name)
+    return _cvxpy_unit(name)
+
+
+def make_solver(
+    backend: str, solver: str, structure: QPStructure, time_limit: float | None = None
+) -> QPSolver:
+    """A stateful solver unit for one controller (holds workspaces and warm starts)."""
+    name = resolve_solver(backend, solver, structure)
+    return _unit(backend, name)(structure, time_limit)

@@ -1,0 +1,610 @@
+r"""The VO-MPC controller of one robot (the paper's eq. 14 and Algorithm 1).
+
+At each control step $t_k$ robot $i$
+
+1. samples its state $x_i(t_k)$ (Algorithm 1, line 3);
+2. linearises its dynamics (eq. 7) and its world-frame velocity along a guess of the
+   horizon: the previous plan shifted by one step, or a rollout of zero input at the first
+   step (successive linearisation);
+3. predicts every obstacle at constant velocity and takes every other robot's broadcast
+   prediction, and builds one OCA half-plane (eq. 13) per obstacle and robot per horizon
+   step from the velocity obstacle (eqs. 10-12) at the guessed state of step $k$; the row
+   constrains the world-frame velocity of step $k+1$ (line 4);
+4. solves the QP (`vompc_edu.qp`) with the chosen backend (line 5), falling back to
+   another solver, then to the previous plan shifted, then to braking if it fails;
+5. applies the first input (line 6) and keeps the plan to broadcast and to shift.
+
+With `max_iterations > 1` steps 2-4 repeat around the new plan until the planned input
+changes by less than `iteration_tol`.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from vompc_edu.backends import QPSolution, QPSolver, available_solvers, make_solver
+from vompc_edu.geometry import HalfPlane, oca_rows
+from vompc_edu.qp import OUTPUTS, QPStructure, QuadraticProgram, StageData
+from vompc_edu.settings import MPCSettings
+
+__all__ = [
+    "FALLBACK_KINDS",
+    "HalfPlaneRows",
+    "Obstacles",
+    "StepResult",
+    "TeamPlan",
+    "VOMPCController",
+]
+
+FALLBACK_KINDS = ("none", "backend", "shifted_plan", "brake")
+"""What a step's input came from: the chosen solver, another solver, the previous plan
+shifted by one step, or the model's braking input."""
+
+
+def _as_array(value, shape: tuple[int | None, ...], name: str) -> np.ndarray:
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim != len(shape) or any(
+        s is not None and s != a for s, a in zip(shape, arr.shape, strict=True)
+    ):
+        want = "(" + ", ".join("n" if s is None else str(s) for s in shape) + ")"
+        raise ValueError(f"{name} must have shape {want}, got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite")
+    return arr
+
+
+@dataclass(frozen=True)
+class Obstacles:
+    """Moving discs predicted at constant velocity (Section III-B).
+
+    `positions` `(n, 2)` [m] at the current time, `velocities` `(n, 2)` [m/s],
+    `radii` `(n,)` [m] body radii.
+    """
+
+    positions: np.ndarray
+    velocities: np.ndarray
+    radii: np.ndarray
+
+    def __post_init__(self) -> None:
+        p = _as_array(self.positions, (None, 2), "obstacle positions")
+        n = p.shape[0]
+        v = _as_array(self.velocities, (n, 2), "obstacle velocities")
+        r = _as_array(self.radii, (n,), "obstacle radii")
+        if np.any(r <= 0):
+            raise ValueError("obstacle radii must be positive")
+        object.__setattr__(self, "positions", p)
+        object.__setattr__(self, "velocities", v)
+        object.__setattr__(self, "radii", r)
+
+    @classmethod
+    def none(cls) -> Obstacles:
+        """No obstacles."""
+        return cls(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0))
+
+    def __len__(self) -> int:
+        return int(self.positions.shape[0])
+
+    def predict(self, times: np.ndarray) -> np.ndarray:
+        """Positions `(len(times), n, 2)` [m] after `times` [s] at constant velocity."""
+        times = np.asarray(times, dtype=float)
+        return self.positions[None] + times[:, None, None] * self.velocities[None]
+
+
+@dataclass(frozen=True)
+class TeamPlan:
+    """What the robots broadcast (Assumption 1): predicted positions and velocities.
+
+    `positions`, `velocities`: `(n_robots, N + 1, 2)` at `t_k + k dt`, `k = 0..N` (row 0 is
+    the measured state); `radii` `(n_robots,)` body radii [m]. A robot ignores its own row.
+    """
+
+    positions: np.ndarray
+    velocities: np.ndarray
+    radii: np.ndarray
+
+    def __post_init__(self) -> None:
+        p = _as_array(self.positions, (None, None, 2), "team positions")
+        v = _as_array(self.velocities, p.shape, "team velocities")
+        r = _as_array(self.radii, (p.shape[0],), "team radii")
+        object.__setattr__(self, "positions", p)
+        object.__setattr__(self, "velocities", v)
+        object.__setattr__(self, "radii", r)
+
+    @property
+    def n_robots(self) -> int:
+        """Number of robots in the team."""
+        return int(self.positions.shape[0])
+
+
+@dataclass
+class HalfPlaneRows:
+    """The OCA half-planes of one step, for drawing and inspection.
+
+    Row `[k, m]` constrains the world velocity of predicted state `k + 1` against source
+    `m` (`sources[m]` is `("obstacle", j)` or `("robot", j)`); only the first `used` slots
+    belong to a source, the rest are inert.
+    """
+
+    normals: np.ndarray
+    """`(N, M, 2)` unit normals; allowed set `normal @ v <= offset` [m/s]."""
+    offsets: np.ndarray
+    """`(N, M)` [m/s]."""
+    escape: np.ndarray
+    """`(N, M, 2)` escape vectors `u` of eq. (12) [m/s]."""
+    relative_velocity: np.ndarray
+    """`(N, M, 2)` `v_rel = v_a - v_b` the rows were built from [m/s]."""
+    relative_position: np.ndarray
+    """`(N, M, 2)` `p_rel = p_b - p_a` [m]."""
+    radius: np.ndarray
+    """`(M,)` combined radius of each source [m]."""
+    inside: np.ndarray
+    """`(N, M)` whether `v_rel` was inside the truncated VO (a collision within `tau`)."""
+    violation: np.ndarray
+    """`(N, M)` `normal @ v_{k+1} - offset` on the returned plan (positive: slack used) [m/s]."""
+    sources: tuple[tuple[str, int], ...]
+    used: int
+
+    def at(self, k: int = 0) -> list[HalfPlane]:
+        """The half-planes of horizon step `k` as `HalfPlane` objects (used slots only)."""
+        return [HalfPlane(self.normals[k, m], float(self.offsets[k, m])) for m in range(self.used)]
+
+
+@dataclass
+class StepResult:
+    """Everything one control step produced; no solver object needs to be consulted."""
+
+    input: np.ndarray
+    """`(nu,)` the input applied now [N] (Algorithm 1, line 6)."""
+    states: np.ndarray
+    """`(N + 1, nx)` predicted states, row 0 the measured state."""
+    inputs: np.ndarray
+    """`(N, nu)` planned inputs [N]."""
+    status: str
+    """Status of the chosen solver's (last) attempt; `"solved"` when it succeeded."""
+    solver: str
+    """Solver that produced the plan (`""` for the shifted plan or braking)."""
+    backend: str
+    fallback: str
+    """One of `FALLBACK_KINDS`."""
+    halfplanes: HalfPlaneRows
+    slack: np.ndarray
+    """`(M,)` slack used per source [m/s] (0 when every OCA row holds)."""
+    objective: float
+    solve_time: float
+    """Solver wall time over all iterations and attempts [s]."""
+    build_time: float
+    """Linearisation, VO rows and QP assembly wall time [s]."""
+    iterations: int
+    """QPs solved (successive-linearisation iterations)."""
+    attempts: list[tuple[str, str, str]] = field(default_factory=list)
+    """`(backend, solver, status)` of every solve attempted, in order."""
+    time: float = 0.0
+    """Time `t_k` of the step [s]."""
+
+    @property
+    def slack_total(self) -> float:
+        """Sum of the slack [m/s]."""
+        return float(np.sum(self.slack))
+
+    @property
+    def positions(self) -> np.ndarray:
+        """`(N + 1, 2)` predicted positions [m]."""
+        return self.states[:, :2]
+
+
+class VOMPCController:
+    """One robot's VO-MPC (eq. 14), compiled once and re-solved every step.
+
+    Parameters
+    ----------
+    model
+        A `vompc_edu.models.RobotModel`; its state starts with the world position.
+    settings
+        Horizon, periods, weights, solver.
+    leader
+        The virtual leader's path (`position(t)`, `velocity(t)`), from `vompc_edu.formation`.
+    offset
+        `d_i` `(2,)` [m]: this robot's formation slot relative to the leader (eq. 6; the slot
+        is `p_r + d_i`).
+    index
+        This robot's row in the team's broadcast predictions.
+    neighbours
+        Indices `j` with `a_ij = 1` (eq. 5), with their offsets in `neighbour_offsets`.
+    safety_radius
+        The robot's safe radius `r_rob` [m]; a VO's combined radius is this plus the other
+        disc's body radius (the paper's `r_VO = r_obs + r_rob`).
+    n_obstacles, n_robots
+        Size the half-plane slots (`settings.halfplane_slots` may reserve more).
+    """
+
+    def __init__(
+        self,
+        model,
+        settings: MPCSettings,
+        leader,
+        *,
+        offset=(0.0, 0.0),
+        index: int = 0,
+        neighbours: tuple[int, ...] = (),
+        neighbour_offsets=None,
+        safety_radius: float = 0.3,
+        n_obstacles: int = 0,
+        n_robots: int = 1,
+    ) -> None:
+        if not isinstance(settings, MPCSettings):
+            raise ValueError("settings must be an MPCSettings")
+        self.model = model
+        self.settings = settings
+        self.leader = leader
+        self.offset = _as_array(offset, (2,), "offset")
+        self.index = int(index)
+        self.neighbours = tuple(int(j) for j in neighbours)
+        if neighbour_offsets is None:
+            neighbour_offsets = np.zeros((len(self.neighbours), 2))
+        self.neighbour_offsets = _as_array(
+            neighbour_offsets, (len(self.neighbours), 2), "neighbour_offsets"
+        )
+        if not (math.isfinite(safety_radius) and safety_radius > 0):
+            raise ValueError(f"safety_radius must be positive, got {safety_radius!r}")
+        self.safety_radius = float(safety_radius)
+        self.n_robots = int(n_robots)
+        if not 0 <= self.index < max(self.n_robots, 1):
+            raise ValueError(f"index {index} is outside the team of {n_robots}")
+        if any(not 0 <= j < self.n_robots or j == self.index for j in self.neighbours):
+            raise ValueError(f"neighbours {self.neighbours} must be other robots of the team")
+        self.substeps = settings.substeps or None
+        self._plan_X: np.ndarray | None = None
+        self._plan_U: np.ndarray | None = None
+        self._plan_time: float | None = None
+        self._build(self._slots_needed(n_obstacles))
+
+    # ------------------------------------------------------------------ structure
+
+    def _slots_needed(self, n_obstacles: int) -> int:
+        s = self.settings
+        need = (n_obstacles if s.avoid_obstacles else 0) + (
+            self.n_robots - 1 if s.avoid_robots else 0
+        )
+        return max(need, s.halfplane_slots)
+
+    def _build(self, slots: int) -> None:
+        s = self.settings
+        self.structure = QPStructure(
+            horizon=s.horizon,
+            nx=self.model.nx,
+            nu=self.model.nu,
+            slots=slots,
+            neighbours=len(self.neighbours),
+            weights=s.weights,
+            input_bound=self.model.input_bound,
+            regularisation=self.model.stage_regularisation(),
+        )
+        self.solver: QPSolver = make_solver(s.backend, s.solver, self.structure, s.time_limit)
+        self._fallbacks: dict[str, QPSolver] = {}
+
+    def reconfigure(self, settings: MPCSettings) -> None:
+        """Change settings; rebuilds the problem (weights and sizes are compiled in)."""
+        if not isinstance(settings, MPCSettings):
+            raise ValueError("settings must be an MPCSettings")
+        old = self.settings
+        self.settings = settings
+        self.substeps = settings.substeps or None
+        try:
+            self._build(max(self.structure.slots, settings.halfplane_slots))
+        except Exception:
+            self.settings = old
+            self.substeps = old.substeps or None
+            self._build(self.structure.slots)
+            raise
+        if settings.horizon != old.horizon or settings.dt != old.dt:
+            self.reset()
+
+    def reset(self) -> None:
+        """Forget the previous plan (the next step starts from a zero-input rollout)."""
+        self._plan_X = self._plan_U = self._plan_time = None
+
+    @property
+    def plan(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """The last plan `(X (N+1, nx), U (N, nu))`, or None before the first step."""
+        if self._plan_X is None:
+            return None
+        return self._plan_X, self._plan_U
+
+    # --------------------------------------------------------------- linearisation
+
+    def _initial_guess(self, x0: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """Linearisation trajectory `(X (N, nx) with X[0] = x0, U (N, nu))`."""
+        N, dt = self.settings.horizon, self.settings.dt
+        if self._plan_X is not None and self._plan_time is not None:
+            lag = t - self._plan_time
+            if abs(lag - dt) < 1e-9 * max(1.0, abs(t)) + 1e-12:
+                X = np.empty((N, self.model.nx))
+                X[0] = x0
+                X[1:] = self._plan_X[2:]
+                U = np.empty((N, self.model.nu))
+                U[:-1] = self._plan_U[1:]
+                U[-1] = self._plan_U[-1]
+                return X, U
+            if abs(lag) < 1e-12:
+                X = self._plan_X[:N].copy()
+                X[0] = x0
+                return X, self._plan_U.copy()
+        U = np.zeros((N, self.model.nu))
+        X = self.model.rollout(x0, U, dt, self.substeps)[:N]
+        return X, U
+
+    def _stage(self, x0, t, Xg, Ug, obstacles: Obstacles, team: TeamPlan | None):
+        model, s = self.model, self.settings
+        N, dt, M = s.horizon, s.dt, self.structure.slots
+        x_next, A, B = model.step_with_jacobians(Xg, Ug, dt, self.substeps)
+        c = x_next - np.einsum("kij,kj->ki", A, Xg) - np.einsum("kij,kj->ki", B, Ug)
+        Jw = model.world_velocity_jacobian(x_next)
+        w_next = model.world_velocity(x_next)
+        C = np.zeros((N, OUTPUTS, model.nx))
+        C[:, 0, 0] = 1.0
+        C[:, 1, 1] = 1.0
+        C[:, 2:, :] = Jw
+        e = np.zeros((N, OUTPUTS))
+        e[:, 2:] = w_next - np.einsum("kij,kj->ki", Jw, x_next)
+        times = t + dt * np.arange(1, N + 1)
+        reference = np.empty((N, OUTPUTS))
+        reference[:, :2] = self.leader.position(times) + self.offset
+        reference[:, 2:] = self.leader.velocity(times)
+        n_nb = len(self.neighbours)
+        targets = np.zeros((N, n_nb, 2))
+        if n_nb:
+            if team is None:
+                raise ValueError("a controller with neighbours needs the team's predictions")
+            nb = np.asarray(self.neighbours)
+            targets[:] = (
+                team.positions[nb, 1:].transpose(1, 0, 2)
+                + (self.offset[None, :] - self.neighbour_offsets)[None]
+            )
+        G = np.zeros((N, M, model.nx))
+        h = np.ones((N, M))
+        rows = self._oca(Xg, t, obstacles, team)
+        if rows is not None:
+            normals, offsets = rows["normals"], rows["offsets"]
+            used = normals.shape[1]
+            G[:, :used] = np.einsum("kmi,kij->kmj", normals, Jw)
+            h[:, :used] = (
+                offsets
+                - np.einsum("kmi,ki->km", normals, w_next)
+                + np.einsum("kmj,kj->km", G[:, :used], x_next)
+            )
+        stage = StageData(x0, A, B, c, C, e, reference, targets, G, h)
+        return stage, rows
+
+    def _sources(self, obstacles: Obstacles, team: TeamPlan | None) -> list[tuple[str, int]]:
+        s = self.settings
+        out = []
+        if s.avoid_obstacles:
+            out += [("obstacle", j) for j in range(len(obstacles))]
+        if s.avoid_robots and team is not None:
+            out += [("robot", j) for j in range(team.n_robots) if j != self.index]
+        return out
+
+    def _oca(self, Xg, t, obstacles: Obstacles, team: TeamPlan | None):
+        """OCA rows `(N, used)` from the guessed states (eq. 13 along the horizon)."""
+        s = self.settings
+        N, dt = s.horizon, s.dt
+        sources = self._sources(obstacles, team)
+        if not sources:
+            return None
+        p_a = self.model.position(Xg)
+        v_a = self.model.world_velocity(Xg)
+        pb, vb, radius, resp = [], [], [], []
+        if s.avoid_obstacles and len(obstacles):
+            pb.append(obstacles.predict(dt * np.arange(N)))
+            vb.append(np.broadcast_to(obstacles.velocities[None], (N, len(obstacles), 2)))
+            radius.append(self.safety_radius + obstacles.radii)
+            resp.append(np.full(len(obstacles), s.obstacle_responsibility))
+        if s.avoid_robots and team is not None and team.n_robots > 1:
+            others = np.array([j for j in range(team.n_robots) if j != self.index])
+            pb.append(team.positions[others, :N].transpose(1, 0, 2))
+            vb.append(team.velocities[others, :N].transpose(1, 0, 2))
+            radius.append(self.safety_radius + team.radii[others])
+            resp.append(np.full(others.size, s.robot_responsibility))
+        p_b = np.concatenate(pb, axis=1)
+        v_b = np.concatenate(vb, axis=1)
+        radius = np.concatenate(radius)
+        resp = np.concatenate(resp)
+        rows = oca_rows(
+            p_a[:, None, :],
+            v_a[:, None, :],
+            p_b,
+            v_b,
+            radius[None, :],
+            s.tau,
+            dt,
+            resp[None, :],
+            validate=False,
+        )
+        return {
+            "normals": rows.normals,
+            "offsets": rows.offsets,
+            "escape": rows.u,
+            "inside": rows.inside,
+            "v_rel": v_a[:, None, :] - v_b,
+            "p_rel": p_b - p_a[:, None, :],
+            "radius": radius,
+            "sources": tuple(sources),
+        }
+
+    # ---------------------------------------------------------------------- solve
+
+    def _ensure_slots(self, obstacles: Obstacles, team: TeamPlan | None) -> None:
+        need = len(self._sources(obstacles, team))
+        if need > self.structure.slots:
+            self._build(need)
+
+    def _fallback_units(self) -> list[QPSolver]:
+        units = []
+        direct = available_solvers("direct")
+        for name in self.settings.fallback_solvers:
+            if name == self.solver.name and self.solver.backend == "direct":
+                continue
+            if name not in direct:
+                continue
+            if name not in self._fallbacks:
+                self._fallbacks[name] = make_solver("direct", name, self.structure)
+            units.append(self._fallbacks[name])
+        return units
+
+    def build_stage(
+        self, x0, t: float, obstacles: Obstacles | None = None, team: TeamPlan | None = None
+    ) -> StageData:
+        """The step's `StageData` (linearisation, references, OCA rows) without solving."""
+        x0 = self.model.validate_state(x0, "x0")
+        obstacles = Obstacles.none() if obstacles is None else obstacles
+        self._ensure_slots(obstacles, team)
+        Xg, Ug = self._initial_guess(x0, float(t))
+        return self._stage(x0, float(t), Xg, Ug, obstacles, team)[0]
+
+    def build_qp(
+        self,
+        x0,
+        t: float,
+        obstacles: Obstacles | None = None,
+        team: TeamPlan | None = None,
+        form: str = "sparse",
+    ) -> QuadraticProgram:
+        """The step's QP in the `"sparse"` or `"condensed"` form, to print and inspect."""
+        from vompc_edu.qp import CondensedAssembler, SparseAssembler
+
+        stage = self.build_stage(x0, t, obstacles, team)
+        if form == "sparse":
+            return SparseAssembler(self.structure).assemble(stage).copy()
+        if form == "condensed":
+            return CondensedAssembler(self.structure).assemble(stage).copy()
+        raise ValueError(f"form must be 'sparse' or 'condensed', got {form!r}")
+
+    def make_step(
+        self, x0, t: float, obstacles: Obstacles | None = None, team: TeamPlan | None = None
+    ) -> StepResult:
+        """Solve one control step at time `t` [s] from the measured state `x0`."""
+        model, s = self.model, self.settings
+        x0 = model.validate_state(x0, "x0")
+        t = float(t)
+        if not math.isfinite(t):
+            raise ValueError("t must be finite")
+        obstacles = Obstacles.none() if obstacles is None else obstacles
+        if team is not None and team.positions.shape[1] < s.horizon + 1:
+            raise ValueError(
+                f"team predictions need {s.horizon + 1} steps, got {team.positions.shape[1]}"
+            )
+        self._ensure_slots(obstacles, team)
+        Xg, Ug = self._initial_guess(x0, t)
+        build_time = solve_time = 0.0
+        attempts: list[tuple[str, str, str]] = []
+        solution: QPSolution | None = None
+        primary_status = ""
+        fallback = "none"
+        iterations = 0
+        rows = None
+        for _ in range(s.max_iterations):
+            t0 = time.perf_counter()
+            stage, rows = self._stage(x0, t, Xg, Ug, obstacles, team)
+            build_time += time.perf_counter() - t0
+            sol = self.solver.solve(stage)
+            iterations += 1
+            attempts.append((sol.backend, sol.solver, sol.status))
+            build_time += sol.assemble_time
+            solve_time += sol.solve_time
+            primary_status = sol.status
+            if not sol.found:
+                for unit in self._fallback_units():
+                    sol = unit.solve(stage)
+                    attempts.append((sol.backend, sol.solver, sol.status))
+                    build_time += sol.assemble_time
+                    solve_time += sol.solve_time
+                    if sol.found:
+                        fallback = "backend"
+                        break
+            if not sol.found:
+                break  # keep an earlier iteration's plan, if there is one
+            change = np.inf if solution is None else float(np.max(np.abs(sol.U - solution.U)))
+            solution = sol
+            Xg, Ug = sol.X[:-1].copy(), sol.U.copy()
+            Xg[0] = x0
+            if change < s.iteration_tol:
+                break
+        if solution is not None:
+            X, U = solution.X, solution.U
+            slack = solution.s if solution.s is not None else np.zeros(self.structure.slots)
+            solver_name, backend, objective = solution.solver, solution.backend, solution.objective
+        else:
+            X, U, fallback = self._emergency_plan(x0, t)
+            slack = np.zeros(self.structure.slots)
+            solver_name, backend, objective = "", "", math.nan
+        halfplanes = self._halfplane_rows(rows, X)
+        self._plan_X, self._plan_U, self._plan_time = X, U, t
+        return StepResult(
+            input=U[0].copy(),
+            states=X,
+            inputs=U,
+            status=primary_status,
+            solver=solver_name,
+            backend=backend,
+            fallback=fallback,
+            halfplanes=halfplanes,
+            slack=np.asarray(slack, dtype=float)[: halfplanes.used].copy(),
+            objective=objective,
+            solve_time=solve_time,
+            build_time=build_time,
+            iterations=iterations,
+            attempts=attempts,
+            time=t,
+        )
+
+    def _emergency_plan(self, x0: np.ndarray, t: float):
+        """The previous plan shifted by one step if there is one for `t`, else braking."""
+        s, model = self.settings, self.model
+        if self._plan_X is not None and self._plan_time is not None:
+            lag = t - self._plan_time
+            if abs(lag - s.dt) < 1e-9 * max(1.0, abs(t)) + 1e-12 or abs(lag) < 1e-12:
+                shift = 1 if abs(lag) > 1e-12 else 0
+                U = np.concatenate([self._plan_U[shift:], self._plan_U[-1:].repeat(shift, 0)])
+                X = model.rollout(x0, U, s.dt, self.substeps)
+                if np.all(np.isfinite(X)) and np.all(np.isfinite(U)):
+                    return X, U, "shifted_plan"
+        u = model.brake_input(x0)
+        U = np.tile(u, (s.horizon, 1))
+        X = model.rollout(x0, U, s.dt, self.substeps)
+        return X, U, "brake"
+
+    def _halfplane_rows(self, rows, X: np.ndarray) -> HalfPlaneRows:
+        N = self.settings.horizon
+        if rows is None:
+            z2 = np.zeros((N, 0, 2))
+            return HalfPlaneRows(
+                z2,
+                np.zeros((N, 0)),
+                z2,
+                z2,
+                z2,
+                np.zeros(0),
+                np.zeros((N, 0), bool),
+                np.zeros((N, 0)),
+                (),
+                0,
+            )
+        used = rows["normals"].shape[1]
+        w = self.model.world_velocity(X[1:])
+        violation = np.einsum("kmi,ki->km", rows["normals"], w) - rows["offsets"]
+        return HalfPlaneRows(
+            normals=rows["normals"],
+            offsets=rows["offsets"],
+            escape=rows["escape"],
+            relative_velocity=rows["v_rel"],
+            relative_position=rows["p_rel"],
+            radius=rows["radius"],
+            inside=rows["inside"],
+            violation=violation,
+            sources=rows["sources"],
+            used=used,
+        )

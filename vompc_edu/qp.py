@@ -1,0 +1,560 @@
+r"""One robot's VO-MPC step as a quadratic program, in three equal forms.
+
+The controller (`vompc_edu.mpc`) reduces a control step to `StageData`: the linearised
+dynamics of eq. (7) along the horizon, the linearised outputs (position and world-frame
+velocity), the references of eqs. (5)-(6), and the OCA half-planes of eq. (13) as rows on
+the predicted states. This module turns those numbers into the QP of eq. (14),
+
+$$
+\min_{X, U, s}\ \sum_{k=1}^{N} \|W_k^{1/2}(C_k x_k + e_k - r_k)\|^2 + \ldots
+\quad \text{s.t.}\quad x_{k+1} = A_k x_k + B_k \tau_k + c_k,\
+|\tau_k| \le \bar\tau,\ G_k x_k \le h_k + s,\ s \ge 0,
+$$
+
+(the full cost is stated in `vompc_edu.settings`) in three forms that describe the same
+problem:
+
+* `CvxpyFormulation`: the readable statement, a cvxpy problem compiled once with
+  Parameters (DPP), re-solved by assigning parameter values;
+* `SparseAssembler`: $z = (x_1..x_N, \tau_0..\tau_{N-1}, s)$ with the dynamics as
+  equality rows; a fixed sparsity pattern is set up once and each step only writes values
+  (for PIQP, OSQP, Clarabel; size grows linearly with $N$);
+* `CondensedAssembler`: the states eliminated, $x_k = F_k + \Gamma_k U$, leaving
+  $w = (\tau_0..\tau_{N-1}, s)$ with a dense Hessian (for DAQP, quadprog, ProxQP; best at
+  small $N$).
+
+There is one slack per half-plane source (obstacle or robot), shared by that source's rows
+over the horizon. It is an exact L1 penalty like one slack per row, but keeps the
+condensed problem at $N n_u + M$ variables: a dense solver's factorisation is cubic in the
+variable count (measured with DAQP at $N = 20$: 35 us with 64 variables, 210 us with 140).
+
+Sign and scale conventions follow qpsolvers: minimise $\tfrac12 z^T P z + q^T z + c_0$
+subject to $G z \le h$, $A z = b$, $lb \le z \le ub$.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+
+from vompc_edu.settings import CostWeights
+
+__all__ = [
+    "CondensedAssembler",
+    "CvxpyFormulation",
+    "QPStructure",
+    "QuadraticProgram",
+    "SparseAssembler",
+    "StageData",
+]
+
+OUTPUTS = 4
+"""Rows of the output map: world position (2) and world-frame velocity (2)."""
+
+
+@dataclass(frozen=True)
+class QPStructure:
+    """The fixed shape of one robot's QP: what stays the same from step to step.
+
+    Changing any field means building a new problem; everything else is a value.
+    """
+
+    horizon: int
+    nx: int
+    nu: int
+    slots: int
+    """`M`: half-plane sources (obstacles and robots) with a row at every step."""
+    neighbours: int
+    """Number of formation neighbours `j` with `a_ij = 1` (eq. 5)."""
+    weights: CostWeights
+    input_bound: np.ndarray
+    """`(nu,)` symmetric bound `|tau_i| <= input_bound_i` [N]."""
+    regularisation: np.ndarray
+    """`(nx,)` diagonal weights of states without a reference (times `weights.regularisation`)."""
+
+    def __post_init__(self) -> None:
+        for name in ("horizon", "nx", "nu"):
+            if int(getattr(self, name)) < 1:
+                raise ValueError(f"{name} must be a positive integer, got {getattr(self, name)!r}")
+        for name in ("slots", "neighbours"):
+            if int(getattr(self, name)) < 0:
+                raise ValueError(f"{name} must be non-negative, got {getattr(self, name)!r}")
+        bound = np.asarray(self.input_bound, dtype=float).reshape(-1)
+        reg = np.asarray(self.regularisation, dtype=float).reshape(-1)
+        if bound.shape != (self.nu,) or not np.all(np.isfinite(bound)) or np.any(bound <= 0):
+            raise ValueError(f"input_bound must be {self.nu} positive finite numbers")
+        if reg.shape != (self.nx,) or not np.all(np.isfinite(reg)) or np.any(reg < 0):
+            raise ValueError(f"regularisation must be {self.nx} non-negative finite numbers")
+        bound.setflags(write=False)
+        reg.setflags(write=False)
+        object.__setattr__(self, "input_bound", bound)
+        object.__setattr__(self, "regularisation", reg)
+
+    def __hash__(self) -> int:
+        return hash(
+            (
+                self.horizon,
+                self.nx,
+                self.nu,
+                self.slots,
+                self.neighbours,
+                self.weights,
+                self.input_bound.tobytes(),
+                self.regularisation.tobytes(),
+            )
+        )
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, QPStructure) and hash(self) == hash(other)
+
+    @property
+    def n_states(self) -> int:
+        """Number of state unknowns `N nx` in the sparse form."""
+        return self.horizon * self.nx
+
+    @property
+    def n_inputs(self) -> int:
+        """Number of input unknowns `N nu`."""
+        return self.horizon * self.nu
+
+    def stage_weights(self) -> np.ndarray:
+        """`(N, 4)` weights of the position and velocity tracking rows (terminal at `k = N`)."""
+        w = self.weights
+        rows = np.empty((self.horizon, OUTPUTS))
+        rows[:, :2] = w.position
+        rows[:, 2:] = w.velocity
+        rows[-1] *= w.terminal
+        return rows
+
+
+@dataclass
+class StageData:
+    """The numbers of one control step, shared by the three QP forms.
+
+    Index `k = 0..N-1` of every array refers to the transition from `x_k` to `x_{k+1}`:
+    the dynamics, and the cost and OCA rows on `x_{k+1}` (the state being chosen).
+    """
+
+    x0: np.ndarray
+    """`(nx,)` measured state `x_i(t_k)` (eq. 9, initial condition)."""
+    A: np.ndarray
+    """`(N, nx, nx)` linearised dynamics, eq. (7): `x_{k+1} = A_k x_k + B_k tau_k + c_k`."""
+    B: np.ndarray
+    """`(N, nx, nu)`."""
+    c: np.ndarray
+    """`(N, nx)`."""
+    C: np.ndarray
+    """`(N, 4, nx)` output map: position and world velocity of `x_{k+1}` ~ `C_k x_{k+1} + e_k`."""
+    e: np.ndarray
+    """`(N, 4)`."""
+    reference: np.ndarray
+    """`(N, 4)` tracking target of the outputs: the formation slot `p_r + d_i` [m] and the
+    leader's velocity `v_r` [m/s] at `t_{k+1}` (eq. 6)."""
+    neighbour_targets: np.ndarray
+    """`(N, neighbours, 2)` targets of the formation term (eq. 5): `p_j + d_i - d_j` [m],
+    from neighbour `j`'s broadcast prediction."""
+    G: np.ndarray
+    """`(N, M, nx)` OCA rows on `x_{k+1}` (eq. 13 linearised); inert slots are zero rows."""
+    h: np.ndarray
+    """`(N, M)`; inert slots hold 1."""
+
+    def check_finite(self) -> None:
+        """Raise ValueError naming the first array with a NaN or inf."""
+        for name in ("x0", "A", "B", "c", "C", "e", "reference", "neighbour_targets", "G", "h"):
+            if not np.all(np.isfinite(getattr(self, name))):
+                raise ValueError(f"stage data {name} is not finite")
+
+    def copy(self) -> StageData:
+        """Deep copy (the controller reuses its buffers)."""
+        return StageData(**{k: np.array(v, copy=True) for k, v in self.__dict__.items()})
+
+
+def _tracking_targets(
+    structure: QPStructure, stage: StageData
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """Collapse tracking and formation terms into one weighted target per output row.
+
+    `w_p |p - r|^2 + w_f sum_j |p - q_j|^2 = W |p - t|^2 + const` with `W = w_p + w_f n`
+    and `t = (w_p r + w_f sum_j q_j) / W`. Returns `(W (N,4), t (N,4), const)`.
+    """
+    weights = structure.stage_weights()
+    target = np.array(stage.reference, dtype=float, copy=True)
+    const = 0.0
+    n_nb = structure.neighbours
+    w_f = structure.weights.formation
+    if n_nb and w_f > 0:
+        w_p = weights[:, 0].copy()
+        q = stage.neighbour_targets
+        total = w_p + w_f * n_nb
+        weighted = w_p[:, None] * target[:, :2] + w_f * q.sum(axis=1)
+        new_pos = weighted / total[:, None]
+        const = float(
+            np.sum(w_p * np.sum(target[:, :2] ** 2, axis=1))
+            + w_f * np.sum(q**2)
+            - np.sum(total * np.sum(new_pos**2, axis=1))
+        )
+        target[:, :2] = new_pos
+        weights[:, :2] = total[:, None]
+    return weights, target, const
+
+
+@dataclass
+class QuadraticProgram:
+    """`min 1/2 z'Pz + q'z + constant  s.t.  G z <= h,  A z = b,  lb <= z <= ub`.
+
+    Like qpsolvers' `Problem`, with the variable layout kept so a solution can be read
+    back. Matrices of the sparse form are scipy CSC; of the condensed form dense arrays.
+    An assembler reuses its buffers: call `copy()` to keep a QP beyond the next step.
+    """
+
+    P: np.ndarray | sp.csc_matrix
+    q: np.ndarray
+    G: np.ndarray | sp.csc_matrix | None
+    h: np.ndarray | None
+    A: np.ndarray | sp.csc_matrix | None
+    b: np.ndarray | None
+    lb: np.ndarray
+    ub: np.ndarray
+    constant: float = 0.0
+    form: str = "sparse"
+    layout: dict[str, slice] = field(default_factory=dict)
+
+    @property
+    def n(self) -> int:
+        """Number of variables."""
+        return int(self.q.shape[0])
+
+    def objective(self, z: np.ndarray) -> float:
+        """Cost at `z`, including the constant (equal to the cvxpy objective value)."""
+        z = np.asarray(z, dtype=float)
+        return float(0.5 * z @ (self.P @ z) + self.q @ z + self.constant)
+
+    def residuals(self, z: np.ndarray) -> dict[str, float]:
+        """Largest violation of each constraint group at `z` (0 when satisfied)."""
+        z = np.asarray(z, dtype=float)
+        out = {"equality": 0.0, "inequality": 0.0, "bounds": 0.0}
+        if self.A is not None and self.b is not None and self.b.size:
+            out["equality"] = float(np.max(np.abs(self.A @ z - self.b)))
+        if self.G is not None and self.h is not None and self.h.size:
+            out["inequality"] = float(max(0.0, np.max(self.G @ z - self.h)))
+        out["bounds"] = float(max(0.0, np.max(self.lb - z), np.max(z - self.ub)))
+        return out
+
+    def is_finite(self) -> bool:
+        """True when no matrix or vector holds a NaN or inf (bounds may be infinite)."""
+
+        def ok(m) -> bool:
+            if m is None:
+                return True
+            data = m.data if sp.issparse(m) else m
+            return bool(np.all(np.isfinite(data)))
+
+        return all(ok(m) for m in (self.P, self.q, self.G, self.h, self.A, self.b)) and not (
+            np.any(np.isnan(self.lb)) or np.any(np.isnan(self.ub))
+        )
+
+    def copy(self) -> QuadraticProgram:
+        """Deep copy, independent of the assembler's buffers."""
+
+        def cp_(m):
+            return None if m is None else m.copy()
+
+        return QuadraticProgram(
+            cp_(self.P),
+            self.q.copy(),
+            cp_(self.G),
+            cp_(self.h),
+            cp_(self.A),
+            cp_(self.b),
+            self.lb.copy(),
+            self.ub.copy(),
+            self.constant,
+            self.form,
+            dict(self.layout),
+        )
+
+    def to_qpsolvers(self):
+        """The same problem as a `qpsolvers.Problem` (dense or sparse as stored)."""
+        import qpsolvers
+
+        return qpsolvers.Problem(self.P, self.q, self.G, self.h, self.A, self.b, self.lb, self.ub)
+
+
+class _Pattern:
+    """A sparse matrix whose nonzero positions are fixed and whose values change.
+
+    `rows`, `cols` list the entries in the order values will be given; `fill(values)` writes
+    them into the CSC data array through a permutation computed once.
+    """
+
+    def __init__(self, rows: np.ndarray, cols: np.ndarray, shape: tuple[int, int]) -> None:
+        ids = np.arange(1, rows.size + 1, dtype=float)
+        m = sp.csc_matrix((ids, (rows, cols)), shape=shape)
+        m.sort_indices()
+        if m.nnz != rows.size:
+            raise AssertionError("duplicate entries in a sparsity pattern")
+        self.perm = m.data.astype(np.int64) - 1
+        m.data = np.zeros(m.nnz)
+        self.matrix = m
+
+    def fill(self, values: np.ndarray) -> sp.csc_matrix:
+        self.matrix.data[:] = values[self.perm]
+        return self.matrix
+
+
+def _block_entries(
+    row0: np.ndarray, col0: np.ndarray, nr: int, nc: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Row/column indices of dense `nr x nc` blocks at offsets `(row0[i], col0[i])`, C order."""
+    r = row0[:, None, None] + np.arange(nr)[None, :, None] + np.zeros(nc, dtype=int)[None, None, :]
+    c = col0[:, None, None] + np.zeros(nr, dtype=int)[None, :, None] + np.arange(nc)[None, None, :]
+    return r.reshape(-1), c.reshape(-1)
+
+
+class SparseAssembler:
+    r"""The sparse form: $z = (x_1..x_N, \tau_0..\tau_{N-1}, s)$ with dynamics as equalities."""
+
+    form = "sparse"
+
+    def __init__(self, structure: QPStructure) -> None:
+        self.structure = st = structure
+        N, nx, nu, M = st.horizon, st.nx, st.nu, st.slots
+        nX, nU = st.n_states, st.n_inputs
+        self.n = n = nX + nU + M
+        self.layout = {"x": slice(0, nX), "u": slice(nX, nX + nU), "s": slice(nX + nU, n)}
+        k = np.arange(N)
+        # P: dense state blocks, diagonal input and slack blocks.
+        rx, cx = _block_entries(k * nx, k * nx, nx, nx)
+        diag = np.arange(nX, n)
+        self._P = _Pattern(np.concatenate([rx, diag]), np.concatenate([cx, diag]), (n, n))
+        self._P_diag = np.concatenate(
+            [np.full(nU, 2.0 * st.weights.input), np.full(M, st.weights.slack_quadratic)]
+        )
+        # A: x_{k+1} - A_k x_k - B_k tau_k = c_k  (x_0 is data).
+        eye_r = np.arange(nX)
+        ra, ca = _block_entries(k[1:] * nx, (k[1:] - 1) * nx, nx, nx)
+        rb, cb = _block_entries(k * nx, nX + k * nu, nx, nu)
+        self._A = _Pattern(
+            np.concatenate([eye_r, ra, rb]), np.concatenate([eye_r, ca, cb]), (nX, n)
+        )
+        self._A_eye = np.ones(nX)
+        # G: G_k x_{k+1} - s_m <= h_k.
+        rg, cg = _block_entries(np.arange(N * M), np.repeat(k * nx, M), 1, nx)
+        rs = np.arange(N * M)
+        cs = nX + nU + np.tile(np.arange(M), N)
+        self._G = _Pattern(np.concatenate([rg, rs]), np.concatenate([cg, cs]), (N * M, n))
+        self._G_slack = -np.ones(N * M)
+        self.lb = np.concatenate([np.full(nX, -np.inf), np.tile(-st.input_bound, N), np.zeros(M)])
+        self.ub = np.concatenate(
+            [np.full(nX, np.inf), np.tile(st.input_bound, N), np.full(M, np.inf)]
+        )
+        self._q = np.zeros(n)
+        self._q[self.layout["s"]] = st.weights.slack
+        self._reg = 2.0 * st.weights.regularisation * st.regularisation
+
+    def assemble(self, stage: StageData) -> QuadraticProgram:
+        """Write this step's values into the fixed pattern."""
+        st = self.structure
+        W, t, const = _tracking_targets(st, stage)
+        C = stage.C
+        WC = W[:, :, None] * C
+        Pxx = 2.0 * np.matmul(C.transpose(0, 2, 1), WC)
+        Pxx[:, np.arange(st.nx), np.arange(st.nx)] += self._reg
+        resid = stage.e - t
+        q = self._q
+        q[self.layout["x"]] = 2.0 * np.einsum("kij,ki->kj", WC, resid).reshape(-1)
+        const += float(np.sum(W * resid**2))
+        P = self._P.fill(np.concatenate([Pxx.reshape(-1), self._P_diag]))
+        A = self._A.fill(
+            np.concatenate([self._A_eye, -stage.A[1:].reshape(-1), -stage.B.reshape(-1)])
+        )
+        b = stage.c.reshape(-1).copy()
+        b[: st.nx] += stage.A[0] @ stage.x0
+        G = self._G.fill(np.concatenate([stage.G.reshape(-1), self._G_slack]))
+        return QuadraticProgram(
+            P, q, G, stage.h.reshape(-1), A, b, self.lb, self.ub, const, self.form, self.layout
+        )
+
+    def unpack(self, z: np.ndarray, stage: StageData) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """`(X (N+1, nx) including x0, U (N, nu), s (M,))` from a solution vector."""
+        st = self.structure
+        X = np.empty((st.horizon + 1, st.nx))
+        X[0] = stage.x0
+        X[1:] = z[self.layout["x"]].reshape(st.horizon, st.nx)
+        return X, z[self.layout["u"]].reshape(st.horizon, st.nu), z[self.layout["s"]].copy()
+
+
+class CondensedAssembler:
+    r"""The condensed form: states eliminated, $w = (\tau_0..\tau_{N-1}, s)$, dense matrices.
+
+    With $T_k = [F_k \mid \Gamma_k]$ so that $x_{k+1} = T_k [1; U]$, the recursion
+    $T_0 = [A_0 x_0 + c_0 \mid B_0\ 0 \cdots]$, $T_k = A_k T_{k-1} + [c_k \mid 0 \cdots B_k \cdots]$
+    gives every predicted state as an affine map of the inputs. All weighted residual rows of
+    the cost are stacked into one matrix $R$ over $[1; U]$, so one product $R^T \mathrm{diag}(w) R$
+    yields the constant, the gradient and the Hessian together.
+    """
+
+    form = "condensed"
+
+    def __init__(self, structure: QPStructure) -> None:
+        self.structure = st = structure
+        N, nx, M = st.horizon, st.nx, st.slots
+        nU = st.n_inputs
+        self.n = nU + M
+        self.layout = {"u": slice(0, nU), "s": slice(nU, nU + M)}
+        self._T = np.zeros((N, nx, 1 + nU))
+        self._reg_idx = np.flatnonzero(st.regularisation > 0)
+        reg_w = st.weights.regularisation * st.regularisation[self._reg_idx]
+        self._reg_w = np.tile(reg_w, N)
+        self._P = np.zeros((self.n, self.n))
+        self._P[np.arange(nU, self.n), np.arange(nU, self.n)] = st.weights.slack_quadratic
+        self._input_diag = 2.0 * st.weights.input
+        self._q = np.zeros(self.n)
+        self._q[nU:] = st.weights.slack
+        self._G = np.zeros((N * M, self.n))
+        self._G[np.arange(N * M), nU + np.tile(np.arange(M), N)] = -1.0
+        self.lb = np.concatenate([np.tile(-st.input_bound, N), np.zeros(M)])
+        self.ub = np.concatenate([np.tile(st.input_bound, N), np.full(M, np.inf)])
+
+    def propagate(self, stage: StageData) -> np.ndarray:
+        """`T (N, nx, 1 + N nu)` with `x_{k+1} = T[k] @ [1, U]` (the prediction matrices)."""
+        st = self.structure
+        nu = st.nu
+        T = self._T
+        T[0].fill(0.0)
+        T[0, :, 0] = stage.A[0] @ stage.x0 + stage.c[0]
+        T[0, :, 1 : 1 + nu] = stage.B[0]
+        for k in range(1, st.horizon):
+            cols = 1 + k * nu
+            np.matmul(stage.A[k], T[k - 1, :, :cols], out=T[k, :, :cols])
+            T[k, :, 0] += stage.c[k]
+            T[k, :, cols : cols + nu] = stage.B[k]
+        return T
+
+    def assemble(self, stage: StageData) -> QuadraticProgram:
+        """Propagate, then form the dense Hessian, gradient and OCA rows."""
+        st = self.structure
+        N, M, nU = st.horizon, st.slots, st.n_inputs
+        W, t, const = _tracking_targets(st, stage)
+        T = self.propagate(stage)
+        Ry = np.matmul(stage.C, T)
+        Ry[:, :, 0] += stage.e - t
+        rows = [Ry.reshape(N * OUTPUTS, -1)]
+        weights = [W.reshape(-1)]
+        if self._reg_idx.size:
+            rows.append(T[:, self._reg_idx, :].reshape(-1, 1 + nU))
+            weights.append(self._reg_w)
+        R = np.concatenate(rows) if len(rows) > 1 else rows[0]
+        w = np.concatenate(weights) if len(weights) > 1 else weights[0]
+        gram = R.T @ (w[:, None] * R)
+        P = self._P
+        P[:nU, :nU] = 2.0 * gram[1:, 1:]
+        P[np.arange(nU), np.arange(nU)] += self._input_diag
+        q = self._q
+        q[:nU] = 2.0 * gram[0, 1:]
+        const += float(gram[0, 0])
+        GT = np.matmul(stage.G, T)
+        G = self._G
+        G[:, :nU] = GT[:, :, 1:].reshape(N * M, nU)
+        h = stage.h.reshape(-1) - GT[:, :, 0].reshape(-1)
+        return QuadraticProgram(
+            P, q, G, h, None, None, self.lb, self.ub, const, self.form, self.layout
+        )
+
+    def unpack(self, z: np.ndarray, stage: StageData) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """`(X (N+1, nx), U (N, nu), s (M,))`; states from the last `propagate` call."""
+        st = self.structure
+        U = z[self.layout["u"]]
+        X = np.empty((st.horizon + 1, st.nx))
+        X[0] = stage.x0
+        X[1:] = self._T[:, :, 1:] @ U + self._T[:, :, 0]
+        return X, U.reshape(st.horizon, st.nu), z[self.layout["s"]].copy()
+
+
+class CvxpyFormulation:
+    """The QP of eq. (14) stated in cvxpy, compiled once with Parameters.
+
+    Every term of the cost is written as in the paper (tracking eq. 6, formation eq. 5 per
+    neighbour, input energy eq. 8, terminal weight, L1 slack penalty), so this is the form
+    to read and to print. A step assigns parameter values and re-solves; the problem is
+    DPP (`problem.is_dcp(dpp=True)`), so cvxpy reuses its compiled parameter-to-data map.
+    """
+
+    form = "cvxpy"
+
+    def __init__(self, structure: QPStructure) -> None:
+        import cvxpy as cp
+
+        self.structure = st = structure
+        N, nx, nu, M, n_nb = st.horizon, st.nx, st.nu, st.slots, st.neighbours
+        w = st.weights
+        self.X = cp.Variable((N + 1, nx), name="x")
+        self.U = cp.Variable((N, nu), name="tau")
+        self.s = cp.Variable(M, nonneg=True, name="s") if M else None
+        self.x0 = cp.Parameter(nx, name="x0")
+        self.A = [cp.Parameter((nx, nx), name=f"A{k}") for k in range(N)]
+        self.B = [cp.Parameter((nx, nu), name=f"B{k}") for k in range(N)]
+        self.c = cp.Parameter((N, nx), name="c")
+        self.C = [cp.Parameter((OUTPUTS, nx), name=f"C{k}") for k in range(N)]
+        self.e = cp.Parameter((N, OUTPUTS), name="e")
+        self.reference = cp.Parameter((N, OUTPUTS), name="reference")
+        self.neighbour_targets = [cp.Parameter((N, 2), name=f"q{j}") for j in range(n_nb)]
+        self.G = [cp.Parameter((M, nx), name=f"G{k}") for k in range(N)] if M else []
+        self.h = cp.Parameter((N, M), name="h") if M else None
+
+        X, U = self.X, self.U
+        sqrt_reg = np.sqrt(w.regularisation * st.regularisation)
+        cost = 0
+        constraints = [X[0] == self.x0]
+        for k in range(N):
+            scale = w.terminal if k == N - 1 else 1.0
+            y = self.C[k] @ X[k + 1] + self.e[k]
+            cost += scale * w.position * cp.sum_squares(y[:2] - self.reference[k, :2])
+            cost += scale * w.velocity * cp.sum_squares(y[2:] - self.reference[k, 2:])
+            for q in self.neighbour_targets:
+                cost += w.formation * cp.sum_squares(y[:2] - q[k])
+            if np.any(sqrt_reg > 0):
+                cost += cp.sum_squares(cp.multiply(sqrt_reg, X[k + 1]))
+            constraints.append(X[k + 1] == self.A[k] @ X[k] + self.B[k] @ U[k] + self.c[k])
+            if M:
+                constraints.append(self.G[k] @ X[k + 1] <= self.h[k] + self.s)
+        cost += w.input * cp.sum_squares(U)
+        if M:
+            cost += w.slack * cp.sum(self.s) + 0.5 * w.slack_quadratic * cp.sum_squares(self.s)
+        bound = np.tile(st.input_bound, (N, 1))
+        constraints += [U <= bound, U >= -bound]
+        self.problem = cp.Problem(cp.Minimize(cost), constraints)
+
+    def assign(self, stage: StageData) -> None:
+        """Copy a step's numbers into the Parameters."""
+        st = self.structure
+        self.x0.value = stage.x0
+        for k in range(st.horizon):
+            self.A[k].value = stage.A[k]
+            self.B[k].value = stage.B[k]
+            self.C[k].value = stage.C[k]
+            if st.slots:
+                self.G[k].value = stage.G[k]
+        self.c.value = stage.c
+        self.e.value = stage.e
+        self.reference.value = stage.reference
+        for j, q in enumerate(self.neighbour_targets):
+            q.value = stage.neighbour_targets[:, j, :]
+        if st.slots:
+            self.h.value = stage.h
+
+    def unpack(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """`(X (N+1, nx), U (N, nu), s (M,))` after a solve."""
+        s = np.zeros(0) if self.s is None else np.asarray(self.s.value, dtype=float).reshape(-1)
+        return (
+            np.asarray(self.X.value, dtype=float),
+            np.asarray(self.U.value, dtype=float),
+            s,
+        )
+
+    def sparse_vector(self) -> np.ndarray:
+        """The current cvxpy solution in the sparse form's variable order."""
+        X, U, s = self.unpack()
+        return np.concatenate([X[1:].reshape(-1), U.reshape(-1), s])

@@ -1,0 +1,178 @@
+"""The `vompc` command.
+
+    vompc run SCENARIO_OR_FILE [--controller vompc|mpc|orca] [--solver NAME]
+              [--backend direct|qpsolvers|cvxpy] [--duration S] [--out DIR] [--json FILE]
+              [--no-progress]
+    vompc scenarios
+    vompc solvers
+    vompc viewer [SCENARIO_OR_FILE] [--host H] [--port P]
+
+Bad input (a malformed scenario, an unknown solver, a bad number) ends with exit code 2 and
+one line on standard error naming what is wrong; no traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+__all__ = ["main"]
+
+
+class UsageError(Exception):
+    """Bad input from the command line: reported in one line, exit code 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # one line instead of usage + message
+        raise UsageError(message)
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not math.isfinite(value) or value <= 0:
+        raise argparse.ArgumentTypeError(f"must be a positive finite number, got {text!r}")
+    return value
+
+
+def _port(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a port number: {text!r}") from None
+    if not 0 <= value <= 65535:
+        raise argparse.ArgumentTypeError(f"port must lie in 0..65535, got {value}")
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of `vompc` (exposed for the docs and tests)."""
+    parser = _Parser(prog="vompc", description="VO-MPC formation control toolkit.")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    run = sub.add_parser("run", help="run a scenario in closed loop")
+    run.add_argument("scenario", help="packaged scenario name or path to a .toml file")
+    run.add_argument("--controller", default="vompc", choices=("vompc", "mpc", "orca"))
+    run.add_argument("--solver", default=None, help="solver name (see `vompc solvers`)")
+    run.add_argument("--backend", default=None, choices=("direct", "qpsolvers", "cvxpy"))
+    run.add_argument("--duration", type=_positive_float, default=None, help="[s]")
+    run.add_argument("--out", type=Path, default=None, help="directory for figures and log")
+    run.add_argument("--json", type=Path, default=None, help="write the metrics as JSON")
+    run.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+    sub.add_parser("scenarios", help="list the packaged scenarios")
+    sub.add_parser("solvers", help="list the installed solvers per backend")
+
+    viewer = sub.add_parser("viewer", help="open the interactive browser viewer")
+    viewer.add_argument("scenario", nargs="?", default="paper_obstacles")
+    viewer.add_argument(
+        "--host",
+        default="127.0.0.1",
+        help="interface to bind; anything but 127.0.0.1 exposes the viewer",
+    )
+    viewer.add_argument("--port", type=_port, default=8080)
+    viewer.add_argument("--controller", default="vompc", choices=("vompc", "mpc", "orca"))
+    return parser
+
+
+def _cmd_run(args) -> int:
+    from vompc_edu.backends import resolve_solver
+    from vompc_edu.metrics import compute_metrics
+    from vompc_edu.scenario import load_scenario
+    from vompc_edu.sim import Simulation
+
+    scenario = load_scenario(args.scenario)
+    settings = scenario.mpc
+    changes = {}
+    if args.solver is not None:
+        changes["solver"] = args.solver.lower()
+    if args.backend is not None:
+        changes["backend"] = args.backend
+    if changes:
+        settings = settings.with_changes(**changes)
+    sim = Simulation(scenario, args.controller, settings)
+    if args.controller != "orca":
+        resolve_solver(settings.backend, settings.solver, sim.controllers[0].structure)
+    log = sim.run(args.duration, progress=not args.no_progress)
+    metrics = compute_metrics(log)
+    rows = metrics.summary_rows()
+    width = max(len(k) for k, _ in rows)
+    print(f"\n{scenario.name}: {scenario.description}")
+    for key, value in rows:
+        print(f"  {key:<{width}}  {value}")
+    if args.out is not None:
+        from vompc_edu.plots import save_figures
+
+        args.out.mkdir(parents=True, exist_ok=True)
+        paths = save_figures(log, args.out)
+        log_path = args.out / "log.npz"
+        log.save(log_path)
+        (args.out / "metrics.json").write_text(json.dumps(metrics.to_dict(), indent=2))
+        print(f"  figures and log written to {args.out}/ ({len(paths)} figures, {log_path.name})")
+    if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(metrics.to_dict(), indent=2))
+    return 0
+
+
+def _cmd_scenarios(_args) -> int:
+    from vompc_edu.scenario import list_scenarios
+
+    items = list_scenarios()
+    width = max((len(name) for name, _ in items), default=0)
+    for name, description in items:
+        print(f"{name:<{width}}  {description}")
+    return 0
+
+
+def _cmd_solvers(_args) -> int:
+    from vompc_edu.backends import solver_table
+
+    rows = solver_table()
+    print(f"{'backend':<10} {'solver':<10} {'form':<10} description")
+    for r in rows:
+        print(f"{r['backend']:<10} {r['solver']:<10} {r['form']:<10} {r['description']}")
+    return 0
+
+
+def _cmd_viewer(args) -> int:
+    from vompc_edu.viewer import run_viewer
+
+    return run_viewer(args.scenario, host=args.host, port=args.port, controller=args.controller)
+
+
+COMMANDS = {
+    "run": _cmd_run,
+    "scenarios": _cmd_scenarios,
+    "solvers": _cmd_solvers,
+    "viewer": _cmd_viewer,
+}
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the `vompc` console script; returns the exit code."""
+    from vompc_edu.backends import UnknownSolverError
+
+    try:
+        args = build_parser().parse_args(argv)
+        return COMMANDS[args.command](args)
+    except UsageError as exc:
+        print(f"vompc: error: {exc}", file=sys.stderr)
+        return 2
+    except (ValueError, UnknownSolverError, FileNotFoundError) as exc:
+        message = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        print(f"vompc: error: {message}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("vompc: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,213 @@
+"""Figures of a closed-loop run, one function per figure, analogues of the paper's Figs. 4-10.
+
+Every function draws on a given matplotlib `Axes` (or makes a new `Figure`) and returns the
+figure; nothing here opens a window, so the functions run in tests, notebooks and the CLI
+alike. Input is a `SimLog` (and its `Metrics` where a time series is needed).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from matplotlib.figure import Figure
+from matplotlib.patches import Circle
+
+from vompc_edu.metrics import Metrics, compute_metrics
+
+__all__ = [
+    "plot_distances",
+    "plot_inputs",
+    "plot_snapshots",
+    "plot_tracking_errors",
+    "plot_trajectories",
+    "save_figures",
+]
+
+ROBOT_COLOURS = (
+    "tab:blue",
+    "tab:orange",
+    "tab:green",
+    "tab:purple",
+    "tab:brown",
+    "tab:pink",
+    "tab:olive",
+    "tab:cyan",
+)
+
+
+def _colour(i: int) -> str:
+    return ROBOT_COLOURS[i % len(ROBOT_COLOURS)]
+
+
+def _axes(ax, figsize=(6.4, 4.8)):
+    if ax is not None:
+        return ax.figure, ax
+    fig = Figure(figsize=figsize, layout="constrained")
+    return fig, fig.add_subplot()
+
+
+def _names(log) -> list[str]:
+    n = log.arrays()["states"].shape[1]
+    return list(log.meta.get("robots", [f"robot {i + 1}" for i in range(n)]))
+
+
+def _draw_scene(ax, log, upto: int | None = None, discs_at: int | None = None) -> None:
+    """Paths up to state `upto`, robots and obstacles drawn as discs at state `discs_at`."""
+    a = log.arrays()
+    states = a["states"] if upto is None else a["states"][: upto + 1]
+    k = states.shape[0] - 1 if discs_at is None else discs_at
+    leader = a["leader"] if upto is None else a["leader"][: upto + 1]
+    ax.plot(leader[:, 0], leader[:, 1], "k--", lw=1, label="virtual leader")
+    radii = log.meta.get("radii", [0.15] * states.shape[1])
+    safety = log.meta.get("safety_radii", radii)
+    for i, name in enumerate(_names(log)):
+        c = _colour(i)
+        ax.plot(states[:, i, 0], states[:, i, 1], color=c, lw=1.5, label=name)
+        ax.plot(*a["slots"][: states.shape[0], i].T, color=c, lw=0.8, ls=":", alpha=0.7)
+        ax.add_patch(Circle(states[k, i, :2], radii[i], color=c, alpha=0.8))
+        ax.add_patch(Circle(states[k, i, :2], safety[i], color=c, fill=False, ls="--", lw=0.8))
+    obs = a["obstacle_positions"]
+    if obs.ndim == 3 and obs.shape[1]:
+        upto_obs = obs if upto is None else obs[: upto + 1]
+        for j in range(obs.shape[1]):
+            ax.plot(upto_obs[:, j, 0], upto_obs[:, j, 1], color="0.4", lw=1, ls="-.")
+            if np.all(np.isfinite(obs[k, j])):
+                r = a["obstacle_radii"][k, j]
+                ax.add_patch(Circle(obs[k, j], r, color="0.3", alpha=0.5))
+                ax.annotate(
+                    f"obstacle {j + 1}",
+                    obs[k, j],
+                    xytext=(4, 4),
+                    textcoords="offset points",
+                    fontsize=8,
+                )
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.grid(True, alpha=0.3)
+
+
+def plot_trajectories(log, ax=None, title: str | None = None) -> Figure:
+    """Robot paths, formation slots, the leader's path and the obstacles (Figs. 4 and 7)."""
+    fig, ax = _axes(ax)
+    _draw_scene(ax, log)
+    ax.legend(loc="best", fontsize=8)
+    ax.set_title(title or f"{log.meta.get('scenario', '')}: trajectories")
+    return fig
+
+
+def plot_snapshots(log, times=None, fig: Figure | None = None) -> Figure:
+    """The scene at four instants, like Fig. 7(a)-(d); `times` [s] default to quarters."""
+    a = log.arrays()
+    t = a["times"]
+    if times is None:
+        times = np.quantile(t, [0.2, 0.4, 0.6, 1.0])
+    fig = fig or Figure(figsize=(10, 8), layout="constrained")
+    axes = fig.subplots(2, 2).ravel()
+    for ax, ti, label in zip(axes, times, "abcd", strict=False):
+        k = int(np.argmin(np.abs(t - ti)))
+        _draw_scene(ax, log, upto=k, discs_at=k)
+        ax.set_title(f"({label}) t = {t[k]:.1f} s")
+    axes[0].legend(loc="best", fontsize=7)
+    return fig
+
+
+def plot_tracking_errors(log_or_metrics, ax=None) -> Figure:
+    """Tracking error `|p_i - (p_r + d_i)|` of every robot against time (Figs. 5 and 9)."""
+    m = _metrics(log_or_metrics)
+    fig, ax = _axes(ax)
+    for i in range(m.tracking_error.shape[1]):
+        ax.plot(m.times, m.tracking_error[:, i], color=_colour(i), label=f"robot {i + 1}")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("tracking error [m]")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(f"{m.scenario}: formation tracking errors ({m.controller})")
+    return fig
+
+
+def plot_inputs(log, fig: Figure | None = None) -> Figure:
+    """Every input component of every robot with the bounds (Figs. 6 and 10)."""
+    a = log.arrays()
+    inputs = a["inputs"]
+    t = a["times"][: inputs.shape[0]]
+    bound = np.asarray(log.meta.get("input_bound", [np.nan] * inputs.shape[2]), dtype=float)
+    names = (
+        ("tau_u [N]", "tau_v [N]", "tau_r [N m]")
+        if inputs.shape[2] == 3
+        else (tuple(f"u{c + 1} [N]" for c in range(inputs.shape[2])))
+    )
+    fig = fig or Figure(figsize=(7, 2.2 * inputs.shape[2]), layout="constrained")
+    axes = fig.subplots(inputs.shape[2], 1, sharex=True, squeeze=False)[:, 0]
+    for c, ax in enumerate(axes):
+        for i in range(inputs.shape[1]):
+            ax.step(
+                t, inputs[:, i, c], where="post", color=_colour(i), lw=1, label=f"robot {i + 1}"
+            )
+        ax.axhline(bound[c], color="r", ls="--", lw=0.8)
+        ax.axhline(-bound[c], color="r", ls="--", lw=0.8)
+        ax.set_ylabel(names[c])
+        ax.grid(True, alpha=0.3)
+    axes[0].legend(fontsize=7, ncol=inputs.shape[1])
+    axes[-1].set_xlabel("t [s]")
+    axes[0].set_title(f"{log.meta.get('scenario', '')}: control inputs and bounds")
+    return fig
+
+
+def plot_distances(log_or_metrics, ax=None, log=None) -> Figure:
+    """Distance of every robot to every obstacle against time (Fig. 8).
+
+    The dashed line of each obstacle is the smallest sum of body radii: below it is a
+    collision.
+    """
+    m = _metrics(log_or_metrics)
+    fig, ax = _axes(ax)
+    d = m.obstacle_distance
+    styles = ("-", "--", "-.", ":")
+    for j in range(d.shape[2]):
+        for i in range(d.shape[1]):
+            ax.plot(
+                m.sample_times,
+                d[:, i, j],
+                color=_colour(i),
+                ls=styles[j % 4],
+                lw=1,
+                label=f"robot {i + 1} - obstacle {j + 1}",
+            )
+        contact = m.min_obstacle_distance[:, j] - m.min_obstacle_clearance[:, j]
+        ax.axhline(float(np.min(contact)), color="k", lw=0.6, ls=styles[j % 4])
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("centre distance [m]")
+    ax.grid(True, alpha=0.3)
+    if d.shape[2]:
+        ax.legend(fontsize=7, ncol=2)
+    ax.set_title(f"{m.scenario}: distances to obstacles ({m.controller})")
+    return fig
+
+
+def _metrics(log_or_metrics) -> Metrics:
+    return (
+        log_or_metrics if isinstance(log_or_metrics, Metrics) else compute_metrics(log_or_metrics)
+    )
+
+
+def save_figures(log, out_dir: str | Path, prefix: str = "", dpi: int = 120) -> list[Path]:
+    """Write every figure of a run as PNG into `out_dir`; returns the paths."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    m = compute_metrics(log)
+    figures = {
+        "trajectories": plot_trajectories(log),
+        "snapshots": plot_snapshots(log),
+        "tracking_errors": plot_tracking_errors(m),
+        "inputs": plot_inputs(log),
+    }
+    if m.obstacle_distance.shape[2]:
+        figures["distances"] = plot_distances(m)
+    paths = []
+    for name, fig in figures.items():
+        path = out / f"{prefix}{name}.png"
+        fig.savefig(path, dpi=dpi)
+        paths.append(path)
+    return paths

@@ -518,6 +518,35 @@ def test_all_degenerate_cases_finite_in_one_batch():
     np.testing.assert_allclose(np.linalg.norm(rows.normals, axis=1), 1.0, atol=1e-12)
 
 
+extreme = st.sampled_from([0.0, 1e-300, 1e-12, 1e-3, 1.0, 1e6, 1e12]).flatmap(
+    lambda m: st.floats(-m, m, allow_nan=False)
+)
+extreme_vec = st.tuples(extreme, extreme).map(np.array)
+extreme_scale = st.sampled_from([1e-12, 1e-6, 1.0, 1e6, 1e12]).flatmap(
+    lambda m: st.floats(m, min(2 * m, 1e12))
+)
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    extreme_vec,
+    extreme_vec,
+    extreme_vec,
+    extreme_vec,
+    extreme_scale,
+    extreme_scale,
+    extreme_scale,
+    st.floats(1e-6, 1.0),
+)
+def test_outputs_finite_over_whole_accepted_input_range(p_a, v_a, p_b, v_b, r, tau, dt, resp):
+    # pyproject turns RuntimeWarnings raised in vompc_edu into errors, so overflow or a
+    # division by zero would fail here too.
+    rows = oca_rows(p_a, v_a, p_b, v_b, r, tau, dt, resp)
+    for arr in rows:
+        assert np.all(np.isfinite(np.asarray(arr, dtype=float)))
+    assert abs(np.linalg.norm(rows.normals) - 1.0) < 1e-9
+
+
 def test_tiny_w_uses_fallback_without_warnings():
     # |w|^2 below the documented 1e-200 threshold counts as w = 0.
     esc = escape_vector([0.5, 0.0], [2.0 + 1e-110, 0.0], 1.0, 2.0, 0.25)

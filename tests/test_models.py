@@ -1,0 +1,524 @@
+"""Tests of vompc_edu.models against analytic answers, finite differences and scipy."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from vompc_edu.models import (
+    MODELS,
+    WATER_DENSITY,
+    ASRModel,
+    ASRParams,
+    DoubleIntegrator,
+    make_model,
+)
+
+# A non-spherical variant: unequal added masses switch on the Munk moment (m22 - m11) u v
+# and the asymmetric Coriolis terms, so sign errors there cannot hide behind symmetry.
+LOPSIDED = dataclasses.replace(
+    ASRParams(),
+    added_mass_sway=12.0,
+    added_inertia_yaw=0.02,
+    linear_damping_sway=2.5,
+    quadratic_damping_sway=30.0,
+    quadratic_damping_yaw=0.3,
+)
+
+MODEL_CASES = {
+    "asr": lambda: ASRModel(),
+    "asr_lopsided": lambda: ASRModel(LOPSIDED),
+    "double_integrator": lambda: DoubleIntegrator(mass=2.0, input_bound=(1.5, 0.5)),
+    "double_integrator_damped": lambda: DoubleIntegrator(mass=2.0, linear_damping=0.7),
+}
+
+
+@pytest.fixture(params=sorted(MODEL_CASES))
+def model(request):
+    return MODEL_CASES[request.param]()
+
+
+def random_states(model, rng, n, speed=0.5):
+    """States with every velocity component at least 0.05 away from zero.
+
+    ``|u| u`` has a second-derivative jump at zero; keeping away from it keeps central
+    differences second-order accurate.
+    """
+    x = np.zeros((n, model.nx))
+    x[:, :2] = rng.uniform(-3.0, 3.0, (n, 2))
+    if isinstance(model, ASRModel):
+        x[:, 2] = rng.uniform(-np.pi, np.pi, n)
+        vel = slice(3, 6)
+        nvel = 3
+    else:
+        vel = slice(2, 4)
+        nvel = 2
+    mag = rng.uniform(0.05, speed, (n, nvel))
+    x[:, vel] = mag * rng.choice([-1.0, 1.0], (n, nvel))
+    return x
+
+
+def random_inputs(model, rng, n):
+    return rng.uniform(-1.0, 1.0, (n, model.nu)) * model.input_bound
+
+
+def central_jacobian(fun, z, eps):
+    """d fun / d z by central differences, batched: z (N, n) -> (N, m, n)."""
+    n = z.shape[-1]
+    e = np.eye(n) * eps
+    fp = fun(z[:, None, :] + e)
+    fm = fun(z[:, None, :] - e)
+    return np.swapaxes((fp - fm) / (2.0 * eps), -1, -2)
+
+
+# ----------------------------------------------------------------------------- Jacobians
+def test_continuous_jacobians_match_central_differences(model):
+    rng = np.random.default_rng(1)
+    x = random_states(model, rng, 40)
+    u = random_inputs(model, rng, 40)
+    a, b = model.jacobians(x, u)
+    a_fd = central_jacobian(lambda xx: model.f(xx, u[:, None, :]), x, 1e-6)
+    b_fd = central_jacobian(lambda uu: model.f(x[:, None, :], uu), u, 1e-6)
+    np.testing.assert_allclose(a, a_fd, rtol=0, atol=1e-8)
+    np.testing.assert_allclose(b, b_fd, rtol=0, atol=1e-8)
+
+
+@pytest.mark.parametrize(("dt", "substeps"), [(0.5, None), (0.3, 3)])
+def test_discrete_jacobians_match_central_differences(model, dt, substeps):
+    rng = np.random.default_rng(2)
+    x = random_states(model, rng, 30)
+    u = random_inputs(model, rng, 30)
+    x_next, a, b = model.step_with_jacobians(x, u, dt, substeps)
+    np.testing.assert_allclose(x_next, model.step(x, u, dt, substeps), rtol=0, atol=1e-14)
+    a_fd = central_jacobian(lambda xx: model.step(xx, u[:, None, :], dt, substeps), x, 1e-6)
+    b_fd = central_jacobian(lambda uu: model.step(x[:, None, :], uu, dt, substeps), u, 1e-6)
+    np.testing.assert_allclose(a, a_fd, rtol=0, atol=1e-7)
+    np.testing.assert_allclose(b, b_fd, rtol=0, atol=1e-7)
+
+
+def test_step_matches_scipy_integration_of_readable_dynamics(model):
+    """The fast feature-based RK4 integrates the same ``f`` as the readable eq. (3).
+
+    Many sub-steps: velocity components that change sign cross the kink of ``|u| u``,
+    where RK4 drops to third order.
+    """
+    rng = np.random.default_rng(3)
+    x = random_states(model, rng, 5)
+    u = random_inputs(model, rng, 5)
+    dt = 0.5
+    fine = model.step(x, u, dt, substeps=1024)
+    for xi, ui, got in zip(x, u, fine, strict=True):
+        ref = solve_ivp(
+            lambda _t, y, ui=ui: model.f(y, ui),
+            (0.0, dt),
+            xi,
+            method="DOP853",
+            rtol=1e-12,
+            atol=1e-13,
+        ).y[:, -1]
+        np.testing.assert_allclose(got, ref, rtol=0, atol=5e-9)
+
+
+# ----------------------------------------------------------------------------- RK4
+def test_rk4_error_shrinks_at_fourth_order():
+    model = ASRModel(LOPSIDED)
+    x0 = np.array([0.3, -0.2, 0.4, 0.35, 0.25, 0.1])
+    tau = np.array([2.0, 3.0, 0.5])
+    dt = 1.0
+    # precondition: no velocity component changes sign, so f is smooth along the path
+    path = model.rollout(x0, np.tile(tau, (200, 1)), dt / 200)
+    assert np.all(path[:, 3:] > 0.05)
+    reference = model.step(x0, tau, dt, substeps=2048)
+    counts = np.array([8, 16, 32, 64])
+    errors = [np.abs(model.step(x0, tau, dt, substeps=int(n)) - reference).max() for n in counts]
+    slope = np.polyfit(np.log(dt / counts), np.log(errors), 1)[0]
+    assert abs(slope - 4.0) < 0.3, (slope, errors)
+    ratios = np.array(errors[:-1]) / np.array(errors[1:])
+    assert np.all((ratios > 12.0) & (ratios < 20.0)), ratios
+
+
+def test_double_integrator_discretisation_is_exact():
+    model = DoubleIntegrator(mass=2.5)
+    rng = np.random.default_rng(4)
+    x = rng.normal(size=(50, 4))
+    u = rng.normal(size=(50, 2))
+    dt = rng.uniform(0.1, 3.0, (50, 1))
+    got = np.stack([model.step(xi, ui, float(d[0])) for xi, ui, d in zip(x, u, dt, strict=True)])
+    p, v = x[:, :2], x[:, 2:]
+    expected = np.concatenate((p + v * dt + u * dt**2 / (2 * 2.5), v + u * dt / 2.5), axis=1)
+    np.testing.assert_allclose(got, expected, rtol=1e-13, atol=1e-13)
+    _, a, b = model.step_with_jacobians(x[0], u[0], 1.5)
+    eye = np.eye(2)
+    np.testing.assert_allclose(a, np.block([[eye, 1.5 * eye], [0 * eye, eye]]), atol=1e-15)
+    np.testing.assert_allclose(b, np.vstack((1.5**2 / 5.0 * eye, 1.5 / 2.5 * eye)), atol=1e-15)
+
+
+# ----------------------------------------------------------------------------- energy
+def test_kinetic_energy_decays_monotonically_without_input(model):
+    rng = np.random.default_rng(5)
+    x0 = random_states(model, rng, 64, speed=0.6)
+    us = np.zeros((40, 64, model.nu))
+    xs = model.rollout(x0, us, 0.5)
+    energy = model.kinetic_energy(xs)
+    if isinstance(model, DoubleIntegrator) and model.linear_damping == 0.0:
+        np.testing.assert_allclose(energy, np.broadcast_to(energy[0], energy.shape), rtol=1e-12)
+    else:
+        assert np.all(np.diff(energy, axis=0) < 0.0)
+
+
+def test_coriolis_matrix_is_skew_symmetric_so_it_does_no_work():
+    model = ASRModel(LOPSIDED)
+    nu = np.random.default_rng(6).normal(size=(20, 3))
+    c = model.coriolis_matrix(nu)
+    np.testing.assert_allclose(c, -np.swapaxes(c, -1, -2), atol=0)
+    # hence dT/dt = nu^T (tau - D nu): check against f
+    x = np.concatenate((np.zeros((20, 3)), nu), axis=1)
+    tau = np.random.default_rng(7).normal(size=(20, 3))
+    rate = np.sum(nu * (model.mass_matrix() @ model.f(x, tau)[:, 3:, None])[..., 0], axis=-1)
+    dnu = (model.damping_matrix(nu) @ nu[..., None])[..., 0]
+    np.testing.assert_allclose(rate, np.sum(nu * (tau - dnu), axis=-1), rtol=1e-12, atol=1e-12)
+
+
+# ----------------------------------------------------------------------------- linearize
+def test_linearize_is_exact_at_the_point_and_first_order_nearby(model):
+    rng = np.random.default_rng(8)
+    x = random_states(model, rng, 100)
+    u = random_inputs(model, rng, 100)
+    dt = 0.5
+    a, b, c = model.linearize(x, u, dt)
+    affine = (a @ x[..., None])[..., 0] + (b @ u[..., None])[..., 0] + c
+    np.testing.assert_allclose(affine, model.step(x, u, dt), rtol=0, atol=1e-12)
+    a2, b2, c2 = model.linearize_trajectory(x, u, dt)
+    np.testing.assert_array_equal(a2, a)
+    np.testing.assert_array_equal(b2, b)
+    np.testing.assert_array_equal(c2, c)
+    if isinstance(model, DoubleIntegrator):
+        return  # linear: the affine model is exact everywhere (covered above)
+    # |u| u is not twice differentiable at 0: keep the samples whose velocities stay
+    # clear of zero over the step, where the remainder is second order
+    vel = slice(3, 6) if isinstance(model, ASRModel) else slice(2, 4)
+    path = model.rollout(x, np.broadcast_to(u, (50, *u.shape)), dt / 50)
+    smooth = np.all(np.abs(path[..., vel]) > 0.03, axis=(0, 2))
+    assert smooth.sum() >= 10
+    x, u, a, b, c = x[smooth], u[smooth], a[smooth], b[smooth], c[smooth]
+    dx = rng.normal(size=x.shape) * 0.01
+    # input perturbations that change each velocity by about the same amount [m/s]
+    du = rng.normal(size=u.shape) * 0.02 * np.diag(model.mass_matrix())
+    errors = []
+    for scale in (1.0, 0.5, 0.25):
+        xp, up = x + scale * dx, u + scale * du
+        pred = (a @ xp[..., None])[..., 0] + (b @ up[..., None])[..., 0] + c
+        errors.append(np.abs(pred - model.step(xp, up, dt)).max(axis=-1))
+    errors = np.array(errors)
+    ratios = errors[:-1] / errors[1:]
+    assert np.all((ratios > 3.5) & (ratios < 4.5)), ratios
+
+
+def test_kinematics_reduce_to_paper_eq1_at_zero_heading():
+    """Eq. (1) of the paper, eta_dot = v, is the psi = 0 case of eta_dot = J(psi) nu."""
+    model = ASRModel()
+    x = np.array([1.0, 2.0, 0.0, 0.3, -0.2, 0.1])
+    np.testing.assert_allclose(model.f(x, np.zeros(3))[:3], x[3:], atol=0)
+
+
+# ----------------------------------------------------------------------------- batching
+def test_batched_calls_equal_per_sample_calls(model):
+    rng = np.random.default_rng(9)
+    x = random_states(model, rng, 6).reshape(2, 3, model.nx)
+    u = random_inputs(model, rng, 6).reshape(2, 3, model.nu)
+    dt = 0.4
+    batched = {
+        "step": model.step(x, u, dt),
+        "swj": model.step_with_jacobians(x, u, dt),
+        "lin": model.linearize(x, u, dt),
+        "f": model.f(x, u),
+        "jac": model.jacobians(x, u),
+        "wv": model.world_velocity(x),
+        "wvj": model.world_velocity_jacobian(x),
+        "brake": model.brake_input(x),
+        "energy": model.kinetic_energy(x),
+    }
+    for i in range(2):
+        for j in range(3):
+            xi, ui = x[i, j], u[i, j]
+            single = {
+                "step": model.step(xi, ui, dt),
+                "swj": model.step_with_jacobians(xi, ui, dt),
+                "lin": model.linearize(xi, ui, dt),
+                "f": model.f(xi, ui),
+                "jac": model.jacobians(xi, ui),
+                "wv": model.world_velocity(xi),
+                "wvj": model.world_velocity_jacobian(xi),
+                "brake": model.brake_input(xi),
+                "energy": model.kinetic_energy(xi),
+            }
+            for key, value in single.items():
+                got = batched[key]
+                if isinstance(value, tuple):
+                    for g, s in zip(got, value, strict=True):
+                        np.testing.assert_allclose(g[i, j], s, rtol=1e-13, atol=1e-14)
+                else:
+                    np.testing.assert_allclose(got[i, j], value, rtol=1e-13, atol=1e-14)
+    # one state against many inputs broadcasts like explicit copies
+    xs = np.broadcast_to(x[0, 0], (3, model.nx))
+    np.testing.assert_allclose(model.step(x[0, 0], u[0], dt), model.step(xs, u[0], dt))
+    # batched rollout of several robots equals separate rollouts
+    us = np.stack([u[0], u[1]])  # (2 periods, 3 robots, nu)
+    traj = model.rollout(x[0], us, dt)
+    for j in range(3):
+        np.testing.assert_allclose(traj[:, j], model.rollout(x[0, j], us[:, j], dt), atol=1e-14)
+
+
+def test_unchecked_fast_path_gives_the_same_results(model):
+    rng = np.random.default_rng(10)
+    x = random_states(model, rng, 20)
+    u = random_inputs(model, rng, 20)
+    np.testing.assert_array_equal(model.step(x, u, 0.5, check=False), model.step(x, u, 0.5))
+    for fast, slow in zip(
+        model.linearize(x, u, 0.5, check=False), model.linearize(x, u, 0.5), strict=True
+    ):
+        np.testing.assert_array_equal(fast, slow)
+    np.testing.assert_array_equal(
+        model.rollout(x[0], u, 0.5, check=False), model.rollout(x[0], u, 0.5)
+    )
+
+
+# ----------------------------------------------------------------------------- world frame
+def test_world_velocity_rotates_with_heading():
+    model = ASRModel()
+    rng = np.random.default_rng(11)
+    x = random_states(model, rng, 10)
+    turned = x.copy()
+    turned[:, 2] += np.pi / 2
+    w, wt = model.world_velocity(x), model.world_velocity(turned)
+    np.testing.assert_allclose(wt, np.stack((-w[:, 1], w[:, 0]), axis=1), atol=1e-14)
+    np.testing.assert_allclose(np.linalg.norm(w, axis=1), np.linalg.norm(x[:, 3:5], axis=1))
+
+
+def test_world_velocity_jacobian_matches_central_differences(model):
+    rng = np.random.default_rng(12)
+    x = random_states(model, rng, 15)
+    fd = central_jacobian(model.world_velocity, x, 1e-6)
+    np.testing.assert_allclose(model.world_velocity_jacobian(x), fd, rtol=0, atol=1e-9)
+
+
+def test_make_state_reproduces_world_quantities(model):
+    rng = np.random.default_rng(13)
+    pos = rng.normal(size=(7, 2))
+    vel = rng.normal(size=(7, 2))
+    psi = rng.uniform(-3, 3, 7)
+    x = model.make_state(pos, vel, psi)
+    assert x.shape == (7, model.nx)
+    np.testing.assert_allclose(model.position(x), pos, atol=0)
+    np.testing.assert_allclose(model.world_velocity(x), vel, atol=1e-15)
+    expected_heading = psi if isinstance(model, ASRModel) else np.zeros(7)
+    np.testing.assert_allclose(model.heading(x), expected_heading, atol=0)
+    single = model.make_state((1.0, 2.0))
+    np.testing.assert_allclose(model.position(single), [1.0, 2.0])
+    np.testing.assert_allclose(model.world_velocity(single), [0.0, 0.0])
+
+
+# ----------------------------------------------------------------------------- max speed
+@pytest.mark.parametrize("axis", [0, 1])
+def test_asr_max_speed_is_a_steady_state_and_is_reached(axis):
+    model = ASRModel()
+    speed = model.max_speed()
+    tau = np.zeros(3)
+    tau[axis] = model.input_bound[axis]
+    x_ss = np.zeros(6)
+    x_ss[2] = 0.7  # any heading
+    x_ss[3 + axis] = speed
+    xdot = model.f(x_ss, tau)
+    np.testing.assert_allclose(xdot[3:], 0.0, atol=1e-14)
+    np.testing.assert_allclose(np.linalg.norm(xdot[:2]), speed, rtol=1e-14)
+    xs = model.rollout(np.zeros(6), np.tile(tau, (120, 1)), 0.5)
+    speeds = np.linalg.norm(model.world_velocity(xs), axis=1)
+    assert abs(speeds[-1] - speed) < 1e-9
+    assert np.all(speeds <= speed * (1 + 1e-12))
+
+
+def test_asr_max_speed_under_paper_bound_is_plausible_for_a_small_sphere():
+    speed = ASRModel().max_speed()
+    assert 0.4 < speed < 0.6
+    # the damping balance it solves
+    p = ASRParams()
+    assert math.isclose(
+        p.linear_damping_surge * speed + p.quadratic_damping_surge * speed**2, 4.2, rel_tol=1e-12
+    )
+
+
+def test_double_integrator_max_speed_is_the_cap_or_the_terminal_speed():
+    assert DoubleIntegrator(max_speed=0.8).max_speed() == 0.8
+    damped = DoubleIntegrator(mass=2.0, input_bound=(1.0, 1.0), max_speed=None, linear_damping=4.0)
+    speed = damped.max_speed()
+    assert speed == pytest.approx(0.25)
+    xdot = damped.f(np.array([0.0, 0.0, speed, 0.0]), np.array([1.0, 0.0]))
+    np.testing.assert_allclose(xdot[2:], 0.0, atol=1e-15)
+    xs = damped.rollout(np.zeros(4), np.tile([1.0, 0.0], (60, 1)), 0.5, substeps=4)
+    assert abs(xs[-1, 2] - speed) < 1e-9
+    assert DoubleIntegrator(max_speed=10.0, linear_damping=4.0).max_speed() == pytest.approx(0.25)
+
+
+# ----------------------------------------------------------------------------- brake
+def test_brake_input_drains_kinetic_energy_faster_than_zero_input(model):
+    rng = np.random.default_rng(14)
+    x = random_states(model, rng, 200, speed=0.6)
+    brake = model.brake_input(x)
+    assert np.all(np.abs(brake) <= model.input_bound)
+    # instantaneous: dT/dt with the brake is lower (nu^T tau < 0)
+    energy = model.kinetic_energy
+
+    def energy_rate(uu):
+        eps = 1e-6
+        return (energy(x + eps * model.f(x, uu)) - energy(x - eps * model.f(x, uu))) / (2 * eps)
+
+    assert np.all(energy_rate(brake) < energy_rate(np.zeros_like(brake)))
+    # over one control period of the default length
+    after_brake = energy(model.step(x, brake, 0.5))
+    after_coast = energy(model.step(x, np.zeros_like(brake), 0.5))
+    assert np.all(after_brake < after_coast)
+    np.testing.assert_array_equal(model.brake_input(np.zeros(model.nx)), np.zeros(model.nu))
+
+
+def test_clip_input_respects_bounds(model):
+    u = np.array([10.0, -10.0, 0.1][: model.nu]) if model.nu == 3 else np.array([10.0, -0.1])
+    clipped = model.clip_input(u)
+    inside = np.abs(u) <= model.input_bound
+    np.testing.assert_array_equal(clipped[inside], u[inside])
+    np.testing.assert_array_equal(
+        clipped[~inside], np.sign(u[~inside]) * model.input_bound[~inside]
+    )
+
+
+# ----------------------------------------------------------------------------- regularisation
+def test_stage_regularisation_damps_only_the_yaw_rate():
+    asr = ASRModel()
+    weights = asr.stage_regularisation()
+    assert weights.shape == (6,)
+    assert asr.state_names[int(np.argmax(weights))] == "r"
+    assert weights.sum() == 1.0
+    np.testing.assert_array_equal(DoubleIntegrator().stage_regularisation(), np.zeros(4))
+
+
+# ----------------------------------------------------------------------------- parameters
+def test_default_asr_params_follow_the_sphere_derivation():
+    p = ASRParams()
+    assert p == ASRParams.from_sphere(0.3)
+    volume = 4.0 / 3.0 * math.pi * 0.15**3
+    assert p.mass == pytest.approx(WATER_DENSITY * volume)
+    assert p.added_mass_surge == pytest.approx(0.5 * WATER_DENSITY * volume)
+    assert p.quadratic_damping_surge == pytest.approx(
+        0.5 * WATER_DENSITY * 0.47 * math.pi * 0.15**2
+    )
+    assert p.input_bound == (4.2, 4.2, 4.2)
+    # the yaw drag gives one turn per second under the full yaw torque
+    top = 2 * math.pi
+    assert p.linear_damping_yaw * top + p.quadratic_damping_yaw * top**2 == pytest.approx(4.2)
+    bigger = ASRParams.from_sphere(0.6)
+    assert bigger.mass == pytest.approx(8 * p.mass)
+
+
+def test_params_are_replaceable_and_revalidated():
+    p = dataclasses.replace(ASRParams(), mass=20.0, input_bound=[3.0, 3.0, 1.0])
+    model = ASRModel(p)
+    np.testing.assert_array_equal(model.input_bound, [3.0, 3.0, 1.0])
+    assert model.m11 == pytest.approx(20.0 + p.added_mass_surge)
+    with pytest.raises(ValueError, match="quadratic_damping_surge must be non-negative"):
+        dataclasses.replace(ASRParams(), quadratic_damping_surge=-1.0)
+    with pytest.raises(ValueError, match="linear_damping_yaw and quadratic_damping_yaw"):
+        dataclasses.replace(ASRParams(), linear_damping_yaw=0.0, quadratic_damping_yaw=0.0)
+
+
+@pytest.mark.parametrize("name", sorted(MODELS))
+def test_make_model_round_trips_params_dict(name):
+    model = make_model(name)
+    assert model.name == name
+    rebuilt = make_model(name, **model.params_dict())
+    x = model.make_state((0.5, -0.5), (0.2, 0.1), 0.3)
+    u = 0.5 * model.input_bound
+    np.testing.assert_array_equal(rebuilt.step(x, u, 0.5), model.step(x, u, 0.5))
+    custom = make_model(name, input_bound=2.0, substeps=3)
+    np.testing.assert_array_equal(custom.input_bound, np.full(model.nu, 2.0))
+    assert custom.substeps == 3
+
+
+# ----------------------------------------------------------------------------- validation
+def test_nan_state_is_rejected_with_its_name(model):
+    x = np.zeros(model.nx)
+    x[1] = np.nan
+    u = np.zeros(model.nu)
+    with pytest.raises(ValueError, match="x must be finite"):
+        model.step(x, u, 0.5)
+    with pytest.raises(ValueError, match="x must be finite"):
+        model.linearize(x, u, 0.5)
+    with pytest.raises(ValueError, match="x0 must be finite"):
+        model.rollout(x, u[None], 0.5)
+    with pytest.raises(ValueError, match="u must be finite"):
+        model.step(np.zeros(model.nx), np.full(model.nu, np.inf), 0.5)
+
+
+def test_wrong_shapes_and_bad_arguments_are_rejected(model):
+    x, u = np.zeros(model.nx), np.zeros(model.nu)
+    with pytest.raises(ValueError, match=r"x must have shape \(\.\.\., "):
+        model.step(np.zeros(model.nx + 1), u, 0.5)
+    with pytest.raises(ValueError, match=r"u must have shape"):
+        model.step(x, np.zeros(model.nu + 1), 0.5)
+    with pytest.raises(ValueError, match="dt must be positive"):
+        model.step(x, u, -0.1)
+    with pytest.raises(ValueError, match="substeps must be a positive integer"):
+        model.step(x, u, 0.5, substeps=0)
+    with pytest.raises(ValueError, match="xs and us must have shapes"):
+        model.linearize_trajectory(np.zeros((3, model.nx)), np.zeros((4, model.nu)), 0.5)
+    with pytest.raises(ValueError, match="us must have shape"):
+        model.rollout(x, u, 0.5)
+    with pytest.raises(ValueError, match="x must be an array of numbers"):
+        model.validate_state("fast")
+    with pytest.raises(ValueError, match="time_constant must be positive"):
+        model.brake_input(x, time_constant=0.0)
+    with pytest.raises(ValueError, match="velocity must have shape"):
+        model.make_state((0.0, 0.0), (1.0, 2.0, 3.0))
+
+
+def test_divergent_integration_raises_instead_of_returning_inf():
+    model = ASRModel()
+    x = np.array([0.0, 0.0, 0.0, 0.5, 0.5, 6.0])
+    with pytest.raises(ValueError, match="diverged"):
+        model.step(x, np.array([4.2, 4.2, 4.2]), 100.0, substeps=16)
+
+
+def test_negative_mass_is_rejected_everywhere():
+    with pytest.raises(ValueError, match="mass must be positive"):
+        ASRParams(mass=-1.0)
+    with pytest.raises(ValueError, match="mass must be positive"):
+        make_model("asr", mass=-1.0)
+    with pytest.raises(ValueError, match="mass must be positive"):
+        DoubleIntegrator(mass=-1.0)
+    with pytest.raises(ValueError, match="yaw_inertia must be positive"):
+        make_model("asr", yaw_inertia=0.0)
+    with pytest.raises(ValueError, match="mass must be a number"):
+        make_model("double_integrator", mass="heavy")
+    with pytest.raises(ValueError, match="mass must be finite"):
+        make_model("asr", mass=float("nan"))
+
+
+def test_unknown_model_or_parameter_is_rejected_with_the_known_names():
+    with pytest.raises(
+        ValueError, match="unknown model 'auv'; known models: asr, double_integrator"
+    ):
+        make_model("auv")
+    with pytest.raises(ValueError, match="unknown model 'ASR'"):
+        make_model("ASR")
+    with pytest.raises(ValueError, match=r"unknown parameter 'masss' for model 'asr'.*mass"):
+        make_model("asr", masss=1.0)
+    with pytest.raises(ValueError, match="unknown parameter 'yaw_inertia'"):
+        make_model("double_integrator", yaw_inertia=1.0)
+    with pytest.raises(ValueError, match=r"input_bound must have 3 entries"):
+        make_model("asr", input_bound=[1.0, 2.0])
+    with pytest.raises(ValueError, match=r"input_bound\[1\] must be positive"):
+        make_model("double_integrator", input_bound=[1.0, -2.0])
+    with pytest.raises(ValueError, match="max_speed must be given"):
+        make_model("double_integrator", max_speed=None)

@@ -200,9 +200,8 @@ def test_linearize_is_exact_at_the_point_and_first_order_nearby(model):
         return  # linear: the affine model is exact everywhere (covered above)
     # |u| u is not twice differentiable at 0: keep the samples whose velocities stay
     # clear of zero over the step, where the remainder is second order
-    vel = slice(3, 6) if isinstance(model, ASRModel) else slice(2, 4)
     path = model.rollout(x, np.broadcast_to(u, (50, *u.shape)), dt / 50)
-    smooth = np.all(np.abs(path[..., vel]) > 0.03, axis=(0, 2))
+    smooth = np.all(np.abs(path[..., 3:]) > 0.03, axis=(0, 2))
     assert smooth.sum() >= 10
     x, u, a, b, c = x[smooth], u[smooth], a[smooth], b[smooth], c[smooth]
     dx = rng.normal(size=x.shape) * 0.01
@@ -216,6 +215,25 @@ def test_linearize_is_exact_at_the_point_and_first_order_nearby(model):
     errors = np.array(errors)
     ratios = errors[:-1] / errors[1:]
     assert np.all((ratios > 3.5) & (ratios < 4.5)), ratios
+
+
+def test_sphere_world_acceleration_does_not_depend_on_yaw_rate():
+    """For m11 = m22 the Coriolis terms cancel the turning of the body frame."""
+    model = ASRModel()
+    rng = np.random.default_rng(15)
+    x = random_states(model, rng, 10)
+    tau = random_inputs(model, rng, 10)
+    spun = x.copy()
+    spun[:, 5] = rng.uniform(-6.0, 6.0, 10)
+
+    def world_acceleration(xx):
+        return (model.world_velocity_jacobian(xx) @ model.f(xx, tau)[..., None])[..., 0]
+
+    np.testing.assert_allclose(world_acceleration(spun), world_acceleration(x), atol=1e-14)
+    lopsided = ASRModel(LOPSIDED)
+    wa = lopsided.world_velocity_jacobian(spun) @ lopsided.f(spun, tau)[..., None]
+    wb = lopsided.world_velocity_jacobian(x) @ lopsided.f(x, tau)[..., None]
+    assert np.abs(wa - wb).max() > 1e-3  # not so for unequal added masses
 
 
 def test_kinematics_reduce_to_paper_eq1_at_zero_heading():
@@ -339,6 +357,32 @@ def test_asr_max_speed_is_a_steady_state_and_is_reached(axis):
     speeds = np.linalg.norm(model.world_velocity(xs), axis=1)
     assert abs(speeds[-1] - speed) < 1e-9
     assert np.all(speeds <= speed * (1 + 1e-12))
+
+
+@pytest.mark.parametrize("dt", [0.5, 1.0, 2.0])
+def test_min_substeps_keeps_the_stiff_yaw_spin_up_right(dt):
+    model = ASRModel()
+    top = model.max_yaw_rate()
+    spin = np.tile([0.0, 0.0, model.input_bound[2]], (int(20 / dt), 1))
+    n = model.min_substeps(dt)
+    xs = model.rollout(np.zeros(6), spin, dt, substeps=n)
+    assert abs(xs[-1, 5] - top) < 1e-9
+    # the rate estimate is not loose: beyond RK4's limit h * rate = 2.78 the spin-up fails
+    too_few = max(1, math.floor(dt * model.fastest_rate() / 3.0))
+    try:
+        bad = model.rollout(np.zeros(6), spin, dt, substeps=too_few)[-1, 5]
+    except ValueError:  # diverged
+        bad = math.nan
+    assert not abs(bad - top) < 1e-3
+
+
+def test_default_substeps_are_the_minimum_for_the_mpc_period():
+    model = ASRModel()
+    assert model.min_substeps(0.5) == model.substeps == 4
+    p = ASRParams()
+    top = model.max_yaw_rate()
+    assert p.linear_damping_yaw * top + p.quadratic_damping_yaw * top**2 == pytest.approx(4.2)
+    assert DoubleIntegrator().min_substeps(10.0) == 1
 
 
 def test_asr_max_speed_under_paper_bound_is_plausible_for_a_small_sphere():
@@ -486,8 +530,15 @@ def test_wrong_shapes_and_bad_arguments_are_rejected(model):
 def test_divergent_integration_raises_instead_of_returning_inf():
     model = ASRModel()
     x = np.array([0.0, 0.0, 0.0, 0.5, 0.5, 6.0])
+    tau = np.array([4.2, 4.2, 4.2])
     with pytest.raises(ValueError, match="diverged"):
-        model.step(x, np.array([4.2, 4.2, 4.2]), 100.0, substeps=16)
+        model.step(x, tau, 100.0, substeps=16)  # single state: scalar path
+    with pytest.raises(ValueError, match="diverged"):
+        model.step(np.stack((x, x)), tau, 100.0, substeps=16)  # batched kernel
+    with pytest.raises(ValueError, match="diverged"):
+        model.linearize(x, tau, 100.0, substeps=16)
+    with pytest.raises(ValueError, match="diverged"):
+        model.rollout(x, tau[None], 100.0, substeps=16)
 
 
 def test_negative_mass_is_rejected_everywhere():

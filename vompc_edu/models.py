@@ -46,9 +46,11 @@ case ``psi = 0`` (body axes aligned with the world axes); we keep the heading so
 body-frame thrust and damping act correctly when the robot turns. Because ``C`` is
 skew-symmetric, ``nu^T C nu = 0``: the kinetic energy ``T = 1/2 nu^T M nu`` changes only
 through damping and input, ``dT/dt = nu^T tau - nu^T D(nu) nu``. For a sphere
-(``m11 = m22``) the Coriolis terms rotate the body velocity exactly against the heading
-change, so the world-frame velocity barely depends on the heading: the heading is free,
-which is why the MPC only damps the yaw rate (:meth:`RobotModel.stage_regularisation`).
+(``m11 = m22``) the Coriolis terms exactly cancel the turning of the body frame: the
+world velocity ``w = R(psi) (u, v)`` obeys ``w' = R(psi) ((tau_u, tau_v) - D (u, v)) / m11``
+whatever the yaw rate, and thrust acts along both body axes, so every world direction
+can be driven at any heading. The heading is free, which is why the MPC only damps the
+yaw rate (:meth:`RobotModel.stage_regularisation`).
 
 Hot path
 --------
@@ -58,7 +60,9 @@ few monomials ``phi(x, u)`` (``cos psi * u``, ``|u| u``, ``v r``, ...). The RK4 
 a handful of in-place ufunc calls per RK4 stage, and gets ``f`` and ``[A_c | B_c]`` for the
 whole batch from one matrix product with a constant weight matrix built from the
 parameters. The readable :meth:`RobotModel.f` and :meth:`RobotModel.jacobians` implement the
-same equations directly and serve as the reference in the tests.
+same equations directly and serve as the reference in the tests. For a single state
+(the simulator's step, :meth:`RobotModel.rollout`) the ASR integrates on plain Python
+floats instead, which is several times faster than numpy on arrays of six numbers.
 """
 
 from __future__ import annotations
@@ -186,6 +190,9 @@ class RobotModel(ABC):
     input_bound: FloatArray
     substeps: int
 
+    # optional single-state RK4 on Python floats (faster than numpy for one state)
+    _scalar_step: Callable[[list[float], list[float], float, int], tuple[float, ...]] | None = None
+
     # hot-path feature representation, set by subclasses
     _n_features: int
     _weights_f: FloatArray  # (n_features, nx)
@@ -236,6 +243,21 @@ class RobotModel(ABC):
     @abstractmethod
     def max_speed(self) -> float:
         """Steady-state top world speed [m/s] (see the subclasses)."""
+
+    @abstractmethod
+    def fastest_rate(self) -> float:
+        """Largest rate [1/s] of the velocity dynamics over the reachable envelope."""
+
+    def min_substeps(self, dt: float, margin: float = 2.0) -> int:
+        """Fewest RK4 sub-steps for period ``dt`` [s] with ``h * fastest_rate() <= margin``.
+
+        RK4 is stable for ``h lambda`` up to 2.78 on the negative real axis and 2.83 on
+        the imaginary axis; beyond that it diverges or, worse, settles on a wrong steady
+        state. The default margin of 2 leaves room for the linearisation's own errors.
+        """
+        dt = _check_dt(dt)
+        margin = _check_number("margin", margin, minimum="positive")
+        return max(1, math.ceil(dt * self.fastest_rate() / margin - 1e-12))
 
     @abstractmethod
     def stage_regularisation(self) -> FloatArray:
@@ -464,12 +486,26 @@ class RobotModel(ABC):
             The state after ``dt``.
         """
         xa, ua, dt, n = self._prepare(x, u, dt, substeps, check)
-        if not check:
+        if xa.ndim == 1 and ua.ndim == 1 and self._scalar_step is not None:
+            x_next = np.array(self._run_scalar(xa.tolist(), ua.tolist(), dt, n))
+        elif not check:
             return self._integrate(xa, ua, dt, n, False)[0]
-        with np.errstate(over="ignore", invalid="ignore"):
-            x_next, _ = self._integrate(xa, ua, dt, n, False)
-        self._check_result(x_next, dt, n)
+        else:
+            with np.errstate(over="ignore", invalid="ignore"):
+                x_next, _ = self._integrate(xa, ua, dt, n, False)
+        if check:
+            self._check_result(x_next, dt, n)
         return x_next
+
+    def _run_scalar(self, x: list[float], u: list[float], dt: float, n: int) -> tuple[float, ...]:
+        assert self._scalar_step is not None
+        try:
+            return self._scalar_step(x, u, dt, n)
+        except (OverflowError, ValueError) as exc:  # math.cos(inf) is a domain error
+            raise ValueError(
+                f"RK4 integration diverged with dt={dt!r} and substeps={n}: "
+                "use a smaller dt or more substeps"
+            ) from exc
 
     def step_with_jacobians(
         self,
@@ -584,12 +620,19 @@ class RobotModel(ABC):
             ua = np.asarray(us, dtype=np.float64)
             n = self.substeps if substeps is None else substeps
         batch = np.broadcast_shapes(xa.shape[:-1], ua.shape[1:-1])
-        out = np.empty((ua.shape[0] + 1, *batch, self.nx))
-        out[0] = xa
-        integrate = self._integrate
-        with np.errstate(over="ignore", invalid="ignore"):
-            for k in range(ua.shape[0]):
-                out[k + 1] = integrate(out[k], ua[k], dt, n, False)[0]
+        if not batch and self._scalar_step is not None:
+            states = [xa.tolist()]
+            run = self._run_scalar
+            for uk in ua.reshape(-1, self.nu).tolist():
+                states.append(run(states[-1], uk, dt, n))
+            out = np.array(states)
+        else:
+            out = np.empty((ua.shape[0] + 1, *batch, self.nx))
+            out[0] = xa
+            integrate = self._integrate
+            with np.errstate(over="ignore", invalid="ignore"):
+                for k in range(ua.shape[0]):
+                    out[k + 1] = integrate(out[k], ua[k], dt, n, False)[0]
         if check:
             self._check_result(out, dt, n)
         return out
@@ -823,10 +866,10 @@ class ASRModel(RobotModel):
     params : ASRParams, optional
         Physical parameters; the 0.3 m sphere of :class:`ASRParams` by default.
     substeps : int
-        Default RK4 sub-steps per period. Four keep every mode of the default
-        parameters inside RK4's stability region for periods up to 0.8 s (the fastest,
-        the yaw rate near its top value, decays at about 13 1/s; RK4 is stable for
-        ``h * 13 <= 2.78``).
+        Default RK4 sub-steps per period. The fastest mode of the default parameters,
+        the yaw rate near its top value, decays at about 13 1/s (:meth:`fastest_rate`);
+        RK4 is stable for ``h * 13 <= 2.78``, so four sub-steps suffice for periods up to
+        0.8 s, and :meth:`min_substeps` gives four for the MPC's default 0.5 s.
     """
 
     name = "asr"
@@ -854,6 +897,13 @@ class ASRModel(RobotModel):
             [p.quadratic_damping_surge, p.quadratic_damping_sway, p.quadratic_damping_yaw]
         )
         self._mdiag = np.array([self.m11, self.m22, self.m33])
+        self._scalar_constants = (
+            self.m11,
+            self.m22,
+            self.m33,
+            *map(float, self._lin),
+            *map(float, self._quad),
+        )
         self._build_weights()
 
     @classmethod
@@ -1022,6 +1072,42 @@ class ASRModel(RobotModel):
 
         return fill
 
+    def _scalar_step(  # type: ignore[override]
+        self, x: list[float], tau: list[float], dt: float, n: int
+    ) -> tuple[float, ...]:
+        """RK4 of the module docstring's ``f`` on Python floats, for a single state."""
+        m11, m22, m33, xu, yv, nr, xuu, yvv, nrr = self._scalar_constants
+        cos, sin = math.cos, math.sin
+        au, av, ar = tau[0] / m11, tau[1] / m22, tau[2] / m33
+        cu, cv, cr = m22 / m11, m11 / m22, (m22 - m11) / m33
+
+        def f(psi: float, u: float, v: float, r: float) -> tuple[float, ...]:
+            c, s = cos(psi), sin(psi)
+            return (
+                c * u - s * v,
+                s * u + c * v,
+                r,
+                au + cu * v * r - (xu + xuu * abs(u)) * u / m11,
+                av - cv * u * r - (yv + yvv * abs(v)) * v / m22,
+                ar - cr * u * v - (nr + nrr * abs(r)) * r / m33,
+            )
+
+        px, py, psi, u, v, r = x
+        h = dt / n
+        h2, h6 = 0.5 * h, h / 6.0
+        for _ in range(n):
+            k1 = f(psi, u, v, r)
+            k2 = f(psi + h2 * k1[2], u + h2 * k1[3], v + h2 * k1[4], r + h2 * k1[5])
+            k3 = f(psi + h2 * k2[2], u + h2 * k2[3], v + h2 * k2[4], r + h2 * k2[5])
+            k4 = f(psi + h * k3[2], u + h * k3[3], v + h * k3[4], r + h * k3[5])
+            px += h6 * (k1[0] + 2.0 * (k2[0] + k3[0]) + k4[0])
+            py += h6 * (k1[1] + 2.0 * (k2[1] + k3[1]) + k4[1])
+            psi += h6 * (k1[2] + 2.0 * (k2[2] + k3[2]) + k4[2])
+            u += h6 * (k1[3] + 2.0 * (k2[3] + k3[3]) + k4[3])
+            v += h6 * (k1[4] + 2.0 * (k2[4] + k3[4]) + k4[4])
+            r += h6 * (k1[5] + 2.0 * (k2[5] + k3[5]) + k4[5])
+        return (px, py, psi, u, v, r)
+
     # ------------------------------------------------------------------ read-outs
     def heading(self, x: ArrayLike) -> FloatArray:
         """Heading ``psi`` [rad], shape ``(...)``."""
@@ -1092,14 +1178,35 @@ class ASRModel(RobotModel):
         bounds is faster (by up to sqrt 2 for a sphere), because the bounds are per
         component.
         """
-        speeds = []
-        for axis in (0, 1):
-            lin, quad, bound = self._lin[axis], self._quad[axis], self.input_bound[axis]
-            if quad == 0.0:
-                speeds.append(bound / lin)
-            else:
-                speeds.append(2.0 * bound / (lin + math.sqrt(lin * lin + 4.0 * quad * bound)))
-        return float(max(speeds))
+        return max(self._axis_top_speed(0), self._axis_top_speed(1))
+
+    def _axis_top_speed(self, axis: int) -> float:
+        """Root of ``lin s + quad s^2 = bound`` for body axis 0, 1 or 2."""
+        lin, quad = float(self._lin[axis]), float(self._quad[axis])
+        bound = float(self.input_bound[axis])
+        if quad == 0.0:
+            return bound / lin
+        # the cancellation-free form of (-lin + sqrt(lin^2 + 4 quad bound)) / (2 quad)
+        return 2.0 * bound / (lin + math.sqrt(lin * lin + 4.0 * quad * bound))
+
+    def max_yaw_rate(self) -> float:
+        """Steady yaw rate [rad/s] under the full yaw torque: ``N_r r + N_rr r^2 = bound``."""
+        return self._axis_top_speed(2)
+
+    def fastest_rate(self) -> float:
+        """Largest rate [1/s] of the velocity dynamics over the reachable envelope.
+
+        Decay rate of each body axis at its top speed, ``(lin + 2 quad s_top) / m_ii``,
+        and the surge-sway pair's coupled mode ``|-decay +- i r|`` at the top yaw rate
+        (the Coriolis terms turn the body velocity at rate ``r``).
+        """
+        decay = [
+            (float(self._lin[i]) + 2.0 * float(self._quad[i]) * self._axis_top_speed(i))
+            / float(self._mdiag[i])
+            for i in range(3)
+        ]
+        coupled = math.hypot(max(decay[:2]), self.max_yaw_rate())
+        return max(*decay, coupled)
 
     def stage_regularisation(self) -> FloatArray:
         """``(0, 0, 0, 0, 0, 1)``: damp the yaw rate ``r``.
@@ -1269,6 +1376,10 @@ class DoubleIntegrator(RobotModel):
         if self._speed_cap is None:
             return terminal
         return min(self._speed_cap, terminal)
+
+    def fastest_rate(self) -> float:
+        """``c / m`` [1/s]: the velocity decay rate (zero without damping)."""
+        return self.linear_damping / self.mass
 
     def stage_regularisation(self) -> FloatArray:
         """Zeros: every state of the point mass has a reference."""

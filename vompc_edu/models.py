@@ -1387,7 +1387,7 @@ class DoubleIntegrator(RobotModel):
 
 
 # --------------------------------------------------------------------------------------
-# helpers and registry
+# world-quantity checks and the model registry
 # --------------------------------------------------------------------------------------
 def _check_world_quantities(
     position: ArrayLike, velocity: ArrayLike, heading: ArrayLike

@@ -148,7 +148,7 @@ def _describe(value: Any) -> str:
     if isinstance(value, str):
         text = value if len(value) <= 40 else value[:37] + "..."
         return f"string {text!r}"
-    if isinstance(value, list):
+    if isinstance(value, (list, tuple)):
         return f"an array of {len(value)} item{'s' if len(value) != 1 else ''}"
     if isinstance(value, Mapping):
         return "a table"
@@ -416,6 +416,10 @@ class ModelSpec(_ValueEqual):
         _check_params(self.params, "params")
         frozen = types.MappingProxyType(copy.deepcopy(dict(self.params)))
         object.__setattr__(self, "params", frozen)
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        # a mappingproxy cannot be pickled; rebuild from a plain dict
+        return (type(self), (self.name, copy.deepcopy(dict(self.params))))
 
     def to_dict(self) -> dict[str, Any]:
         """Return the ``[model]`` table of a scenario file (``params`` omitted when empty)."""
@@ -782,14 +786,17 @@ def _toml_dumps(data: Mapping[str, Any]) -> str:
 # the models module is optional at import time
 
 
-def _model_factory() -> Callable[..., Any] | None:
+def _models_module() -> Any:
     try:
-        module = importlib.import_module("vompc_edu.models")
+        return importlib.import_module("vompc_edu.models")
     except ModuleNotFoundError as exc:
         if exc.name == "vompc_edu.models":
             return None
         raise
-    return getattr(module, "make_model", None)
+
+
+def _model_factory() -> Callable[..., Any] | None:
+    return getattr(_models_module(), "make_model", None)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -824,7 +831,7 @@ class _Reader:
                 self.fail(_join(path, key), "missing required key")
 
     def array_of_tables(self, value: Any, path: str, limit: int) -> list[dict[str, Any]]:
-        if not isinstance(value, list):
+        if not isinstance(value, (list, tuple)):
             self.fail(path, f"must be an array of tables ([[{path}]]), got {_describe(value)}")
         if len(value) > limit:
             self.fail(path, f"must hold at most {limit} entries, got {len(value)}")
@@ -861,14 +868,14 @@ class _Reader:
         return value
 
     def vector(self, value: Any, path: str) -> list[float]:
-        if not isinstance(value, list):
+        if not isinstance(value, (list, tuple)):
             self.fail(path, f"must be an array of 2 numbers, got {_describe(value)}")
         if len(value) != 2:
             self.fail(path, f"must be an array of 2 numbers, got {len(value)} items")
         return [self.number(v, f"{path}[{k}]") for k, v in enumerate(value)]
 
     def strings(self, value: Any, path: str) -> list[str]:
-        if not isinstance(value, list):
+        if not isinstance(value, (list, tuple)):
             self.fail(path, f"must be an array of strings, got {_describe(value)}")
         return [self.string(v, f"{path}[{k}]") for k, v in enumerate(value)]
 
@@ -992,7 +999,7 @@ def _parse_leader(r: _Reader, value: Any) -> LeaderPath:
         elif kind_of == "bool":
             params[key] = r.boolean(raw, path)
         else:
-            if not isinstance(raw, list):
+            if not isinstance(raw, (list, tuple)):
                 r.fail(path, f"must be an array of [x, y] points, got {_describe(raw)}")
             if len(raw) > MAX_WAYPOINTS:
                 r.fail(path, f"must hold at most {MAX_WAYPOINTS} waypoints, got {len(raw)}")
@@ -1034,10 +1041,21 @@ def _parse_obstacle(r: _Reader, table: dict[str, Any], k: int) -> ObstacleSpec:
 
 def _check_model(scenario: Scenario) -> None:
     """Build the model once and every initial state, when the models module is available."""
-    make_model = _model_factory()
+    module = _models_module()
+    make_model = getattr(module, "make_model", None)
     if make_model is None:
         return
     name, params = scenario.model.name, dict(scenario.model.params)
+    registry = getattr(module, "MODELS", None)
+    if isinstance(registry, Mapping) and name not in registry:
+        known = [str(k) for k in registry]
+        hint = _closest(name, known)
+        more = f"; did you mean {hint!r}?" if hint else ""
+        raise ScenarioError(
+            scenario.source,
+            "model.name",
+            f"unknown model {name!r} (known: {', '.join(known)}){more}",
+        )
     try:
         model = make_model(name, **params)
     except Exception as exc:

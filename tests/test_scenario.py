@@ -1087,3 +1087,25 @@ def test_scenario_from_dict_accepts_python_tuples_for_arrays():
     data["robots"][0]["position"] = (-4.0, 0.0)
     data["obstacles"] = tuple(data["obstacles"])
     assert scenario_from_dict(data) == load_scenario("head_on")
+
+
+DOC = Path(__file__).resolve().parents[1] / "docs" / "scenario-format.md"
+
+
+def documented_example():
+    text = DOC.read_text()
+    start = text.index("```toml\n") + len("```toml\n")
+    return text[start : text.index("```", start)]
+
+
+def test_documented_example_is_a_valid_scenario_with_every_key():
+    s = scenario_from_toml(documented_example(), source="doc.toml")
+    assert s.name == "paper_obstacles"
+    assert s.mpc == MPCSettings()  # the example writes out the defaults
+    text = documented_example()
+    assert "[mpc.weights]" in text
+    settings_keys = [f for f in MPCSettings.__dataclass_fields__ if f != "weights"]
+    for f in [*settings_keys, *CostWeights.__dataclass_fields__]:
+        assert f"{f} = " in text, f
+    for f in [*RobotSpec.__dataclass_fields__, *ObstacleSpec.__dataclass_fields__]:
+        assert f"{f} = " in text, f

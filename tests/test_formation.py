@@ -342,3 +342,9 @@ def test_make_leader_rejects_bad_input_naming_the_parameter(kind, params, phrase
 def test_paths_reject_non_finite_times(bad):
     with pytest.raises(ValueError, match="t must be finite"):
         PATHS[0].position(bad)
+
+
+@pytest.mark.parametrize("offsets", [[["a", "b"]], np.zeros((0, 2)), np.zeros(3)])
+def test_fully_connected_rejects_bad_offsets(offsets):
+    with pytest.raises(ValueError, match="offsets must"):
+        Formation.fully_connected(offsets)

@@ -229,7 +229,10 @@ class Formation(_ValueEqual):
     @classmethod
     def fully_connected(cls, offsets: Any) -> Formation:
         """Every robot receives every other robot's information."""
-        offsets = np.asarray(offsets, dtype=float)
+        try:
+            offsets = np.asarray(offsets, dtype=float)
+        except (TypeError, ValueError):
+            raise ValueError("offsets must be an (n, 2) array of numbers") from None
         if offsets.ndim != 2 or offsets.shape[0] == 0:
             raise ValueError(f"offsets must have shape (n, 2), got {offsets.shape}")
         n = offsets.shape[0]

@@ -30,14 +30,17 @@ gravity at the origin
     C(\nu) = C_{RB}(\nu) + C_A(\nu) = \begin{bmatrix} 0 & 0 & -m_{22} v \\
         0 & 0 & m_{11} u \\ m_{22} v & -m_{11} u & 0 \end{bmatrix}
 
-and ``D(nu) = D_lin + D_quad diag(|u|, |v|, |r|)``; the restoring term ``g`` of eq. (2)
-is zero (neutral buoyancy). Written out, ``f`` of eq. (3) is::
+and ``D(nu) = D_lin + D_quad diag(|nu_h|, |nu_h|, |r|)`` with the horizontal speed
+``|nu_h| = sqrt(u^2 + v^2)``: a sphere's drag opposes its velocity with a magnitude set by
+its speed, whatever the direction of travel relative to its body axes (a per-axis
+``|u| u, |v| v`` drag would make moving diagonally cheaper, which no sphere does). The
+restoring term ``g`` of eq. (2) is zero (neutral buoyancy). Written out, ``f`` of eq. (3) is::
 
     px'  = cos(psi) u - sin(psi) v
     py'  = sin(psi) u + cos(psi) v
     psi' = r
-    u'   = ( tau_u + m22 v r - (Xu + Xuu |u|) u ) / m11
-    v'   = ( tau_v - m11 u r - (Yv + Yvv |v|) v ) / m22
+    u'   = ( tau_u + m22 v r - (Xu + Xuu |nu_h|) u ) / m11
+    v'   = ( tau_v - m11 u r - (Yv + Yvv |nu_h|) v ) / m22
     r'   = ( tau_r - (m22 - m11) u v - (Nr + Nrr |r|) r ) / m33
 
 Mapping to the paper: its eq. (1) writes ``eta_dot = v`` with ``eta = (x, y)`` and
@@ -47,15 +50,17 @@ body-frame thrust and damping act correctly when the robot turns. Because ``C`` 
 skew-symmetric, ``nu^T C nu = 0``: the kinetic energy ``T = 1/2 nu^T M nu`` changes only
 through damping and input, ``dT/dt = nu^T tau - nu^T D(nu) nu``. For a sphere
 (``m11 = m22``) the Coriolis terms exactly cancel the turning of the body frame: the
-world velocity ``w = R(psi) (u, v)`` obeys ``w' = R(psi) ((tau_u, tau_v) - D (u, v)) / m11``
-whatever the yaw rate, and thrust acts along both body axes, so every world direction
-can be driven at any heading. The heading is free, which is why the MPC only damps the
-yaw rate (:meth:`RobotModel.stage_regularisation`).
+world velocity ``w = R(psi) (u, v)`` obeys
+``w' = (R(psi) (tau_u, tau_v) - (Xu + Xuu |w|) w) / m11`` (isotropic drag, equal
+surge and sway coefficients) whatever the yaw rate, and thrust acts along both body
+axes, so every world direction can be driven at any heading; only the orientation of the
+box ``|tau_u|, |tau_v| <= 4.2 N`` depends on ``psi``. The heading is free, which is why
+the MPC only damps the yaw rate (:meth:`RobotModel.stage_regularisation`).
 
 Hot path
 --------
 For both models every entry of ``f`` and of ``[A_c | B_c]`` is a linear combination of a
-few monomials ``phi(x, u)`` (``cos psi * u``, ``|u| u``, ``v r``, ...). The RK4 kernel keeps
+few monomials ``phi(x, u)`` (``cos psi * u``, ``|nu_h| u``, ``v r``, ...). The RK4 kernel keeps
 ``phi`` for a whole batch in one feature buffer (one row per monomial), refreshes it with
 a handful of in-place ufunc calls per RK4 stage, and gets ``f`` and ``[A_c | B_c]`` for the
 whole batch from one matrix product with a constant weight matrix built from the
@@ -851,10 +856,11 @@ _ASR_FEATURES = (
     "px", "py", "psi", "u", "v", "r",                  # 0-5: stage state
     "tau_u", "tau_v", "tau_r", "1",                    # 6-9: input and constant
     "c", "s", "c'",                                    # 10-12: cos psi, sin psi, cos psi
-    "|u|", "|v|", "|r|",                               # 13-15
+    "nh", "uu/nh", "|r|",                              # 13-15: |nu_h| = sqrt(u^2 + v^2)
     "uv", "vr", "ur",                                  # 16-18: Coriolis products
-    "|u|u", "|v|v", "|r|r",                            # 19-21: quadratic drag
+    "nh*u", "nh*v", "|r|r",                            # 19-21: quadratic drag
     "cu", "sv", "su", "cv",                            # 22-25: kinematics
+    "vv/nh", "uv/nh",                                  # 26-27: drag Jacobian
 )  # fmt: skip
 
 
@@ -939,9 +945,10 @@ class ASRModel(RobotModel):
         return out
 
     def damping_matrix(self, nu: ArrayLike) -> FloatArray:
-        """``D(nu) = D_lin + D_quad diag(|u|, |v|, |r|)``, shape ``(..., 3, 3)``."""
+        """``D(nu) = D_lin + D_quad diag(|nu_h|, |nu_h|, |r|)``, shape ``(..., 3, 3)``."""
         nu = _as_float_array(nu, "nu")
-        d = self._lin + self._quad * np.abs(nu)
+        speed = np.hypot(nu[..., 0], nu[..., 1])
+        d = self._lin + self._quad * np.stack((speed, speed, np.abs(nu[..., 2])), axis=-1)
         out = np.zeros((*nu.shape[:-1], 3, 3))
         idx = np.arange(3)
         out[..., idx, idx] = d
@@ -968,7 +975,8 @@ class ASRModel(RobotModel):
     ) -> tuple[FloatArray, FloatArray]:
         """Analytic ``A_c = df/dx`` ``(..., 6, 6)`` and ``B_c = df/dtau`` ``(..., 6, 3)``.
 
-        ``d(|u| u)/du = 2 |u|``; ``B_c = [0 ; M^-1]`` is constant.
+        ``d(|nu_h| u)/du = |nu_h| + u^2/|nu_h|``, ``d(|nu_h| u)/dv = u v/|nu_h|`` (zero at
+        rest, their limits); ``d(|r| r)/dr = 2 |r|``; ``B_c = [0 ; M^-1]`` is constant.
         """
         xa = self.validate_state(x) if check else np.asarray(x, dtype=np.float64)
         tau = self.validate_input(u) if check else np.asarray(u, dtype=np.float64)
@@ -985,11 +993,13 @@ class ASRModel(RobotModel):
         a[..., 1, 3] = s
         a[..., 1, 4] = c
         a[..., 2, 5] = 1.0
-        a[..., 3, 3] = -(lin[0] + 2.0 * quad[0] * np.abs(uu)) / m11
-        a[..., 3, 4] = m22 * rr / m11
+        speed = np.hypot(uu, vv)
+        inv = 1.0 / np.maximum(speed, 1e-300)
+        a[..., 3, 3] = -(lin[0] + quad[0] * (speed + uu * uu * inv)) / m11
+        a[..., 3, 4] = (m22 * rr - quad[0] * uu * vv * inv) / m11
         a[..., 3, 5] = m22 * vv / m11
-        a[..., 4, 3] = -m11 * rr / m22
-        a[..., 4, 4] = -(lin[1] + 2.0 * quad[1] * np.abs(vv)) / m22
+        a[..., 4, 3] = -(m11 * rr + quad[1] * uu * vv * inv) / m22
+        a[..., 4, 4] = -(lin[1] + quad[1] * (speed + vv * vv * inv)) / m22
         a[..., 4, 5] = -m11 * uu / m22
         a[..., 5, 3] = -(m22 - m11) * vv / m33
         a[..., 5, 4] = -(m22 - m11) * uu / m33
@@ -1017,8 +1027,8 @@ class ASRModel(RobotModel):
             0: {"cu": 1.0, "sv": -1.0},
             1: {"su": 1.0, "cv": 1.0},
             2: {"r": 1.0},
-            3: {"tau_u": 1 / m11, "vr": m22 / m11, "u": -xu / m11, "|u|u": -xuu / m11},
-            4: {"tau_v": 1 / m22, "ur": -m11 / m22, "v": -yv / m22, "|v|v": -yvv / m22},
+            3: {"tau_u": 1 / m11, "vr": m22 / m11, "u": -xu / m11, "nh*u": -xuu / m11},
+            4: {"tau_v": 1 / m22, "ur": -m11 / m22, "v": -yv / m22, "nh*v": -yvv / m22},
             5: {"tau_r": 1 / m33, "uv": -dm / m33, "r": -nr / m33, "|r|r": -nrr / m33},
         }
         # (row, column) of [A_c | B_c]; columns 0-5 state, 6-8 input
@@ -1030,11 +1040,11 @@ class ASRModel(RobotModel):
             (1, 3): {"s": 1.0},
             (1, 4): {"c": 1.0},
             (2, 5): {"1": 1.0},
-            (3, 3): {"1": -xu / m11, "|u|": -2 * xuu / m11},
-            (3, 4): {"r": m22 / m11},
+            (3, 3): {"1": -xu / m11, "nh": -xuu / m11, "uu/nh": -xuu / m11},
+            (3, 4): {"r": m22 / m11, "uv/nh": -xuu / m11},
             (3, 5): {"v": m22 / m11},
-            (4, 3): {"r": -m11 / m22},
-            (4, 4): {"1": -yv / m22, "|v|": -2 * yvv / m22},
+            (4, 3): {"r": -m11 / m22, "uv/nh": -yvv / m22},
+            (4, 4): {"1": -yv / m22, "nh": -yvv / m22, "vv/nh": -yvv / m22},
             (4, 5): {"u": -m11 / m22},
             (5, 3): {"v": -dm / m33},
             (5, 4): {"u": -dm / m33},
@@ -1052,21 +1062,34 @@ class ASRModel(RobotModel):
         self._set_features(nf, wf, wab.reshape(nf, nx * nz))
 
     def _feature_filler(self, z: FloatArray) -> Callable[[], None]:
-        psi, uu, rr = z[2:3], z[3], z[5]
-        nu, uv, vr = z[3:6], z[3:5], z[4:6]
-        trig, cs, sc, anu = z[10:13], z[10:12], z[11:13], z[13:16]
-        o_cor, o_ur, o_drag, o_kin1, o_kin2 = z[16:18], z[18], z[19:22], z[22:24], z[24:26]
+        psi, uu, vv, rr = z[2:3], z[3], z[4], z[5]
+        uv, vr = z[3:5], z[4:6]
+        trig, cs, sc = z[10:13], z[10:12], z[11:13]
+        nh, uu_nh, ar, vv_nh, uv_nh = z[13], z[14], z[15], z[26], z[27]
+        o_cor, o_ur, o_drag, o_kin1, o_kin2 = z[16:18], z[18], z[19:21], z[22:24], z[24:26]
+        o_rr = z[21]
+        inv = np.empty_like(nh)
         cos, subtract, absolute, multiply = np.cos, np.subtract, np.abs, np.multiply
+        hypot, maximum, divide = np.hypot, np.maximum, np.divide
         phase = _TRIG_PHASE
 
         def fill() -> None:
             # (cos psi, sin psi, cos psi) = cos(psi - (0, pi/2, 0)) in one call
             subtract(psi, phase, out=trig)
             cos(trig, out=trig)
-            absolute(nu, out=anu)
+            hypot(uu, vv, out=nh)
+            maximum(nh, 1e-300, out=inv)
+            divide(1.0, inv, out=inv)  # u^2 / |nu_h| etc. vanish at rest, as their limits do
+            absolute(rr, out=ar)
             multiply(uv, vr, out=o_cor)  # (u v, v r)
             multiply(uu, rr, out=o_ur)
-            multiply(anu, nu, out=o_drag)
+            multiply(nh, uv, out=o_drag)  # (|nu_h| u, |nu_h| v)
+            multiply(ar, rr, out=o_rr)
+            multiply(uu, uu, out=uu_nh)
+            multiply(uu_nh, inv, out=uu_nh)
+            multiply(vv, vv, out=vv_nh)
+            multiply(vv_nh, inv, out=vv_nh)
+            multiply(o_cor[0], inv, out=uv_nh)
             multiply(cs, uv, out=o_kin1)  # (cos psi u, sin psi v)
             multiply(sc, uv, out=o_kin2)  # (sin psi u, cos psi v)
 
@@ -1077,7 +1100,7 @@ class ASRModel(RobotModel):
     ) -> tuple[float, ...]:
         """RK4 of the module docstring's ``f`` on Python floats, for a single state."""
         m11, m22, m33, xu, yv, nr, xuu, yvv, nrr = self._scalar_constants
-        cos, sin = math.cos, math.sin
+        cos, sin, hypot = math.cos, math.sin, math.hypot
         au, av, ar = tau[0] / m11, tau[1] / m22, tau[2] / m33
         cu, cv, cr = m22 / m11, m11 / m22, (m22 - m11) / m33
 
@@ -1087,8 +1110,8 @@ class ASRModel(RobotModel):
                 c * u - s * v,
                 s * u + c * v,
                 r,
-                au + cu * v * r - (xu + xuu * abs(u)) * u / m11,
-                av - cv * u * r - (yv + yvv * abs(v)) * v / m22,
+                au + cu * v * r - (xu + xuu * hypot(u, v)) * u / m11,
+                av - cv * u * r - (yv + yvv * hypot(u, v)) * v / m22,
                 ar - cr * u * v - (nr + nrr * abs(r)) * r / m33,
             )
 

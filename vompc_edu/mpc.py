@@ -282,6 +282,7 @@ class VOMPCController:
             weights=s.weights,
             input_bound=self.model.input_bound,
             regularisation=self.model.stage_regularisation(),
+            slack_per_row=s.slack_per_row,
         )
         self.solver: QPSolver = make_solver(s.backend, s.solver, self.structure, s.time_limit)
         self._fallbacks: dict[str, QPSolver] = {}
@@ -535,7 +536,9 @@ class VOMPCController:
                 break
         if solution is not None:
             X, U = solution.X, solution.U
-            slack = solution.s if solution.s is not None else np.zeros(self.structure.slots)
+            slack = solution.s if solution.s is not None else np.zeros(self.structure.n_slack)
+            if self.structure.slack_per_row and slack.size:
+                slack = slack.reshape(s.horizon, -1).max(axis=0)
             solver_name, backend, objective = solution.solver, solution.backend, solution.objective
         else:
             X, U, fallback = self._emergency_plan(x0, t)

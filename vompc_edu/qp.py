@@ -23,10 +23,13 @@ problem:
   $w = (\tau_0..\tau_{N-1}, s)$ with a dense Hessian (for DAQP, quadprog, ProxQP; best at
   small $N$).
 
-There is one slack per half-plane source (obstacle or robot), shared by that source's rows
-over the horizon. It is an exact L1 penalty like one slack per row, but keeps the
-condensed problem at $N n_u + M$ variables: a dense solver's factorisation is cubic in the
-variable count (measured with DAQP at $N = 20$: 35 us with 64 variables, 210 us with 140).
+Every OCA row has its own non-negative slack with an exact L1 penalty (`slack_per_row`,
+the default), so the QP is always feasible and a row that cannot hold does not loosen the
+others. The alternative, one slack per source shared by its rows over the horizon, keeps the
+condensed problem at $N n_u + M$ variables (a dense solver's factorisation is cubic in the
+variable count: DAQP at $N = 20$ took 35 us with 64 variables, 210 us with 140), but lets
+every row of a source be violated as much as its worst one; on the packaged scenarios that
+led to collisions.
 
 Sign and scale conventions follow qpsolvers: minimise $\tfrac12 z^T P z + q^T z + c_0$
 subject to $G z \le h$, $A z = b$, $lb \le z \le ub$.
@@ -73,6 +76,8 @@ class QPStructure:
     """`(nu,)` symmetric bound `|tau_i| <= input_bound_i` [N]."""
     regularisation: np.ndarray
     """`(nx,)` diagonal weights of states without a reference (times `weights.regularisation`)."""
+    slack_per_row: bool = False
+    """One slack per OCA row (`N M` slacks) instead of one per source shared over the horizon."""
 
     def __post_init__(self) -> None:
         for name in ("horizon", "nx", "nu"):
@@ -100,6 +105,7 @@ class QPStructure:
                 self.nu,
                 self.slots,
                 self.neighbours,
+                self.slack_per_row,
                 self.weights,
                 self.input_bound.tobytes(),
                 self.regularisation.tobytes(),
@@ -113,6 +119,17 @@ class QPStructure:
     def n_states(self) -> int:
         """Number of state unknowns `N nx` in the sparse form."""
         return self.horizon * self.nx
+
+    @property
+    def n_slack(self) -> int:
+        """Number of slack unknowns: `M`, or `N M` with `slack_per_row`."""
+        return self.horizon * self.slots if self.slack_per_row else self.slots
+
+    def slack_columns(self) -> np.ndarray:
+        """`(N M,)` slack index of each OCA row (row `k M + m`)."""
+        if self.slack_per_row:
+            return np.arange(self.horizon * self.slots)
+        return np.tile(np.arange(self.slots), self.horizon)
 
     @property
     def n_inputs(self) -> int:
@@ -321,8 +338,8 @@ class SparseAssembler:
     def __init__(self, structure: QPStructure) -> None:
         self.structure = st = structure
         N, nx, nu, M = st.horizon, st.nx, st.nu, st.slots
-        nX, nU = st.n_states, st.n_inputs
-        self.n = n = nX + nU + M
+        nX, nU, nS = st.n_states, st.n_inputs, st.n_slack
+        self.n = n = nX + nU + nS
         self.layout = {"x": slice(0, nX), "u": slice(nX, nX + nU), "s": slice(nX + nU, n)}
         k = np.arange(N)
         # P: dense state blocks, diagonal input and slack blocks.
@@ -330,7 +347,7 @@ class SparseAssembler:
         diag = np.arange(nX, n)
         self._P = _Pattern(np.concatenate([rx, diag]), np.concatenate([cx, diag]), (n, n))
         self._P_diag = np.concatenate(
-            [np.full(nU, 2.0 * st.weights.input), np.full(M, st.weights.slack_quadratic)]
+            [np.full(nU, 2.0 * st.weights.input), np.full(nS, st.weights.slack_quadratic)]
         )
         # A: x_{k+1} - A_k x_k - B_k tau_k = c_k  (x_0 is data).
         eye_r = np.arange(nX)
@@ -343,12 +360,12 @@ class SparseAssembler:
         # G: G_k x_{k+1} - s_m <= h_k.
         rg, cg = _block_entries(np.arange(N * M), np.repeat(k * nx, M), 1, nx)
         rs = np.arange(N * M)
-        cs = nX + nU + np.tile(np.arange(M), N)
+        cs = nX + nU + st.slack_columns()
         self._G = _Pattern(np.concatenate([rg, rs]), np.concatenate([cg, cs]), (N * M, n))
         self._G_slack = -np.ones(N * M)
-        self.lb = np.concatenate([np.full(nX, -np.inf), np.tile(-st.input_bound, N), np.zeros(M)])
+        self.lb = np.concatenate([np.full(nX, -np.inf), np.tile(-st.input_bound, N), np.zeros(nS)])
         self.ub = np.concatenate(
-            [np.full(nX, np.inf), np.tile(st.input_bound, N), np.full(M, np.inf)]
+            [np.full(nX, np.inf), np.tile(st.input_bound, N), np.full(nS, np.inf)]
         )
         self._q = np.zeros(n)
         self._q[self.layout["s"]] = st.weights.slack
@@ -378,7 +395,7 @@ class SparseAssembler:
         )
 
     def unpack(self, z: np.ndarray, stage: StageData) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """`(X (N+1, nx) including x0, U (N, nu), s (M,))` from a solution vector."""
+        """`(X (N+1, nx) including x0, U (N, nu), s (n_slack,))` from a solution vector."""
         st = self.structure
         X = np.empty((st.horizon + 1, st.nx))
         X[0] = stage.x0
@@ -401,9 +418,9 @@ class CondensedAssembler:
     def __init__(self, structure: QPStructure) -> None:
         self.structure = st = structure
         N, nx, M = st.horizon, st.nx, st.slots
-        nU = st.n_inputs
-        self.n = nU + M
-        self.layout = {"u": slice(0, nU), "s": slice(nU, nU + M)}
+        nU, nS = st.n_inputs, st.n_slack
+        self.n = nU + nS
+        self.layout = {"u": slice(0, nU), "s": slice(nU, nU + nS)}
         self._T = np.zeros((N, nx, 1 + nU))
         self._reg_idx = np.flatnonzero(st.regularisation > 0)
         reg_w = st.weights.regularisation * st.regularisation[self._reg_idx]
@@ -414,9 +431,9 @@ class CondensedAssembler:
         self._q = np.zeros(self.n)
         self._q[nU:] = st.weights.slack
         self._G = np.zeros((N * M, self.n))
-        self._G[np.arange(N * M), nU + np.tile(np.arange(M), N)] = -1.0
-        self.lb = np.concatenate([np.tile(-st.input_bound, N), np.zeros(M)])
-        self.ub = np.concatenate([np.tile(st.input_bound, N), np.full(M, np.inf)])
+        self._G[np.arange(N * M), nU + st.slack_columns()] = -1.0
+        self.lb = np.concatenate([np.tile(-st.input_bound, N), np.zeros(nS)])
+        self.ub = np.concatenate([np.tile(st.input_bound, N), np.full(nS, np.inf)])
 
     def propagate(self, stage: StageData) -> np.ndarray:
         """`T (N, nx, 1 + N nu)` with `x_{k+1} = T[k] @ [1, U]` (the prediction matrices)."""
@@ -464,7 +481,7 @@ class CondensedAssembler:
         )
 
     def unpack(self, z: np.ndarray, stage: StageData) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """`(X (N+1, nx), U (N, nu), s (M,))`; states from the last `propagate` call."""
+        """`(X (N+1, nx), U (N, nu), s (n_slack,))`; states from the last `propagate` call."""
         st = self.structure
         U = z[self.layout["u"]]
         X = np.empty((st.horizon + 1, st.nx))
@@ -492,7 +509,8 @@ class CvxpyFormulation:
         w = st.weights
         self.X = cp.Variable((N + 1, nx), name="x")
         self.U = cp.Variable((N, nu), name="tau")
-        self.s = cp.Variable(M, nonneg=True, name="s") if M else None
+        s_shape = (N, M) if st.slack_per_row else (M,)
+        self.s = cp.Variable(s_shape, nonneg=True, name="s") if M else None
         self.x0 = cp.Parameter(nx, name="x0")
         self.A = [cp.Parameter((nx, nx), name=f"A{k}") for k in range(N)]
         self.B = [cp.Parameter((nx, nu), name=f"B{k}") for k in range(N)]
@@ -519,7 +537,8 @@ class CvxpyFormulation:
                 cost += cp.sum_squares(cp.multiply(sqrt_reg, X[k + 1]))
             constraints.append(X[k + 1] == self.A[k] @ X[k] + self.B[k] @ U[k] + self.c[k])
             if M:
-                constraints.append(self.G[k] @ X[k + 1] <= self.h[k] + self.s)
+                slack = self.s[k] if st.slack_per_row else self.s
+                constraints.append(self.G[k] @ X[k + 1] <= self.h[k] + slack)
         cost += w.input * cp.sum_squares(U)
         if M:
             cost += w.slack * cp.sum(self.s) + 0.5 * w.slack_quadratic * cp.sum_squares(self.s)
@@ -546,7 +565,7 @@ class CvxpyFormulation:
             self.h.value = stage.h
 
     def unpack(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """`(X (N+1, nx), U (N, nu), s (M,))` after a solve."""
+        """`(X (N+1, nx), U (N, nu), s (n_slack,))` after a solve."""
         s = np.zeros(0) if self.s is None else np.asarray(self.s.value, dtype=float).reshape(-1)
         return (
             np.asarray(self.X.value, dtype=float),

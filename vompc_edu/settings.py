@@ -43,26 +43,30 @@ class CostWeights:
     """Weights of the discretised cost (module docstring); all non-negative.
 
     The defaults were chosen on the paper's scenarios with the ASR model: position error in
-    metres dominates, the input term keeps ``|tau|`` well inside its 4.2 N bound in steady
+    metres dominates, the input term keeps `|tau|` well inside its 4.2 N bound in steady
     state, and the slack weight makes the L1 penalty exact for the OCA rows met there.
     """
 
     position: float = 10.0
-    """``w_p`` [1/m^2]: formation-slot tracking, eq. (6)."""
+    """`w_p` [1/m^2]: formation-slot tracking, eq. (6)."""
     velocity: float = 2.0
-    """``w_v`` [s^2/m^2]: tracking of the leader's velocity, eq. (6)."""
+    """`w_v` [s^2/m^2]: tracking of the leader's velocity, eq. (6)."""
     formation: float = 2.0
-    """``w_f`` [1/m^2]: relative position to each neighbour's prediction, eq. (5)."""
+    """`w_f` [1/m^2]: relative position to each neighbour's prediction, eq. (5)."""
     input: float = 0.05
-    """``w_u`` [1/N^2]: input energy, eq. (8)."""
-    regularisation: float = 1.0
-    """``w_g``: damping of states without a reference (the ASR's yaw rate)."""
+    """`w_u` [1/N^2]: input energy, eq. (8)."""
+    regularisation: float = 100.0
+    """`w_g`: damping of states without a reference (the ASR's yaw rate). It also keeps the
+    plan where the linearisation holds: with weaker damping the QP turns the hull to redirect
+    saturated thrust (a first-order effect of the heading) further than the linear model is
+    valid, and the successive linearisation diverges."""
     terminal: float = 5.0
     """Factor on the last stage's position and velocity weights."""
-    slack: float = 200.0
-    """``rho`` [s/m]: exact (L1) penalty on OCA slack."""
+    slack: float = 1e4
+    """`rho` [s/m]: exact (L1) penalty on OCA slack; large enough to exceed the OCA rows'
+    multipliers on the packaged scenarios, so slack is used only where no input meets a row."""
     slack_quadratic: float = 1.0
-    """``sigma`` [s^2/m^2]: small quadratic on slack, so the QP is strictly convex."""
+    """`sigma` [s^2/m^2]: small quadratic on slack, so the QP is strictly convex."""
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -76,11 +80,11 @@ class MPCSettings:
     """Settings of one robot's VO-MPC (the paper's eq. 14 and Algorithm 1)."""
 
     horizon: int = 20
-    """``N``: number of prediction steps."""
+    """`N`: number of prediction steps."""
     dt: float = 0.5
-    """Control period ``t_s`` [s]; also the period of the discretised dynamics."""
+    """Control period `t_s` [s]; also the period of the discretised dynamics."""
     tau: float = 5.0
-    """VO time horizon ``t_h`` of eq. (11) [s]."""
+    """VO time horizon `t_h` of eq. (11) [s]."""
     weights: CostWeights = field(default_factory=CostWeights)
     avoid_obstacles: bool = True
     """Add the OCA rows of eq. (13) for every obstacle; off gives the paper's scenario-1 MPC."""
@@ -97,14 +101,18 @@ class MPCSettings:
     substeps: int = 0
     """RK4 sub-steps per period in the prediction model; 0 uses the model's default."""
     solver: str = "auto"
-    """Lower-case solver name, or ``"auto"`` to pick by problem size."""
+    """Lower-case solver name, or `"auto"` to pick by problem size."""
     backend: str = "direct"
-    """``"direct"`` (assembled matrices, native solver interfaces), ``"qpsolvers"`` (the
-    same matrices through qpsolvers) or ``"cvxpy"`` (the cvxpy problem with Parameters)."""
+    """`"direct"` (assembled matrices, native solver interfaces), `"qpsolvers"` (the
+    same matrices through qpsolvers) or `"cvxpy"` (the cvxpy problem with Parameters)."""
     fallback_solvers: tuple[str, ...] = ("piqp", "osqp")
-    """Tried in order, on the ``direct`` backend, when the chosen solver fails."""
+    """Tried in order, on the `direct` backend, when the chosen solver fails."""
     time_limit: float | None = None
-    """Wall-time limit of one QP solve [s]; ``None`` for none."""
+    """Wall-time limit of one QP solve [s]; `None` for none."""
+    slack_per_row: bool = True
+    """One slack per OCA row (the default). `False` shares one slack per obstacle or robot over
+    the horizon: a much smaller dense QP, but once an early row must be violated every later
+    row of that source may be violated as much, and the packaged scenarios then collide."""
     halfplane_slots: int = 0
     """OCA rows per horizon step kept in the compiled problem; 0 sizes them to the scene."""
 
@@ -141,7 +149,7 @@ class MPCSettings:
         object.__setattr__(self, "fallback_solvers", tuple(self.fallback_solvers))
 
     def with_changes(self, **changes: Any) -> MPCSettings:
-        """Return a copy with fields replaced; ``weights`` may be given as a mapping."""
+        """Return a copy with fields replaced; `weights` may be given as a mapping."""
         weights = changes.get("weights")
         if isinstance(weights, dict):
             changes["weights"] = replace(self.weights, **weights)

@@ -8,7 +8,7 @@ VENV   ?= .venv
 PY      = $(VENV)/bin/python
 HOST   ?= 127.0.0.1
 PORT   ?= 8080
-PYTEST_ARGS ?=
+PYTEST_ARGS ?= -n 2
 
 .PHONY: viewer test install lint docs bench clean
 
@@ -33,10 +33,10 @@ test: $(VENV)/.test-installed
 	bash scripts/ensure-chromium.sh
 	$(VENV)/bin/ruff check .
 	$(PY) -m pytest $(PYTEST_ARGS)
-	$(VENV)/bin/mkdocs build --strict --quiet
+	NO_MKDOCS_2_WARNING=1 $(VENV)/bin/mkdocs build --strict --quiet
 
 docs: $(VENV)/.test-installed
-	$(VENV)/bin/mkdocs build --strict
+	NO_MKDOCS_2_WARNING=1 $(VENV)/bin/mkdocs build --strict
 
 bench: $(VENV)/.test-installed
 	$(PY) -m pip install --quiet -e ".[bench]"

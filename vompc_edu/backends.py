@@ -176,40 +176,116 @@ def check_point(qp: QuadraticProgram, z: np.ndarray) -> str:
 # ----------------------------------------------------------------------------- direct
 
 
+_DAQP_STATUS = {
+    -1: "infeasible",
+    -2: "cycling",
+    -3: "unbounded",
+    -4: "max_iter",
+    -5: "nonconvex",
+    -6: "overdetermined_initial_set",
+}
+
+
+def _daqp_sense(lam: np.ndarray) -> np.ndarray:
+    """DAQP's warm-start flags from multipliers: active (1), and lower bound active (+2)."""
+    sense = np.zeros(lam.size, dtype=np.int32)
+    sense[lam > 0] = 1
+    sense[lam < 0] = 3
+    return sense
+
+
 class DaqpDirect(QPSolver):
-    """DAQP (dual active set) on the condensed form, warm-started from the last active set."""
+    r"""DAQP (dual active set) on the condensed form, with slack variables added on demand.
+
+    The soft QP has one slack per OCA row, most of them zero at the optimum, and a dense
+    solver pays for every variable. So the unit solves the QP with only a working set
+    $\mathcal S$ of slack variables (the others fixed at zero) and checks the exact-penalty
+    certificate of the full problem: a slack $s_j \notin \mathcal S$ may stay at zero
+    exactly when its rows' multipliers satisfy $\sum_{r \to j} \lambda_r \le \rho$
+    (stationarity in $s_j$ with $\mu_j = \rho - \sum \lambda_r \ge 0$). Slacks that fail
+    the test join $\mathcal S$ and the QP is solved again; when none fail, the point with
+    $s_j = 0$ outside $\mathcal S$ satisfies the KKT conditions of the full QP, so it is
+    its optimum. $\mathcal S$ starts from the previous step's; a working QP that is
+    infeasible adds the slacks of the first horizon step, then all of them.
+    """
 
     backend, name, form, module = "direct", "daqp", "condensed", "daqp"
-    description = "dual active-set, dense; condensed form; warm start from last active set"
+    description = "dual active-set, dense; condensed form; slacks added on demand, warm start"
+    max_rounds = 8
 
     def __init__(self, structure: QPStructure, time_limit: float | None = None) -> None:
         super().__init__(structure, time_limit)
-        self._sense: np.ndarray | None = None
+        self._working: np.ndarray = np.zeros(0, dtype=np.int64)
+        self._sense: dict[int, np.ndarray] = {}
+        self._columns = structure.slack_columns()
 
-    def _solve_qp(self, qp):
+    def _solve_working(self, qp, working: np.ndarray, opts: dict):
         import daqp
 
-        bupper = np.concatenate([qp.ub, qp.h])
-        blower = np.concatenate([qp.lb, np.full(qp.h.size, -1e30)])
-        bupper[~np.isfinite(bupper)] = 1e30
-        sense = self._sense if self._sense is not None else np.zeros(bupper.size, dtype=np.int32)
+        nU = self.structure.n_inputs
+        k = working.size
+        n = nU + k
+        H = np.zeros((n, n))
+        H[:nU, :nU] = qp.P[:nU, :nU]
+        idx = np.arange(nU, n)
+        H[idx, idx] = self.structure.weights.slack_quadratic
+        f = np.empty(n)
+        f[:nU] = qp.q[:nU]
+        f[nU:] = self.structure.weights.slack
+        m = qp.h.size
+        A = np.zeros((m, n))
+        A[:, :nU] = qp.G[:, :nU]
+        if k:
+            rows = np.flatnonzero(np.isin(self._columns, working))
+            position = np.searchsorted(working, self._columns[rows])
+            A[rows, nU + position] = -1.0
+        bupper = np.concatenate([qp.ub[:nU], np.full(k, 1e30), qp.h])
+        blower = np.concatenate([qp.lb[:nU], np.zeros(k), np.full(m, -1e30)])
+        sense = self._sense.get(k)
+        if sense is None or sense.size != bupper.size:
+            sense = np.zeros(bupper.size, dtype=np.int32)
+        x, _fval, exitflag, info = daqp.solve(H, f, A, bupper, blower, sense, **opts)
+        iterations = info.get("iterations") if isinstance(info, dict) else None
+        lam = info.get("lam") if isinstance(info, dict) else None
+        return x, exitflag, iterations, lam
+
+    def _solve_qp(self, qp):
+        st = self.structure
+        nU, nS = st.n_inputs, st.n_slack
         opts = {} if self.time_limit is None else {"time_limit": float(self.time_limit)}
-        x, _fval, exitflag, info = daqp.solve(qp.P, qp.q, qp.G, bupper, blower, sense, **opts)
-        if exitflag == 1 or exitflag == 2:
-            lam = info.get("lam")
-            if lam is not None and lam.size == bupper.size:
-                self._sense = np.where(lam != 0, 1, 0).astype(np.int32)
-            return x, "solved", info.get("iterations")
-        self._sense = None
-        status = {
-            -1: "infeasible",
-            -2: "cycling",
-            -3: "unbounded",
-            -4: "max_iter",
-            -5: "non_finite_input",
-            -6: "time_limit",
-        }.get(exitflag, f"exitflag {exitflag}")
-        return None, status, info.get("iterations") if isinstance(info, dict) else None
+        working = self._working[self._working < nS]
+        iterations = 0
+        tried_first_step = False
+        for _ in range(self.max_rounds):
+            x, flag, its, lam = self._solve_working(qp, working, opts)
+            iterations += its or 0
+            if flag in (1, 2) and lam is not None:
+                self._sense[working.size] = _daqp_sense(lam)
+                row_lam = lam[nU + working.size :]
+                pull = np.bincount(self._columns, weights=np.maximum(row_lam, 0.0), minlength=nS)
+                pull[working] = 0.0
+                extra = np.flatnonzero(pull > st.weights.slack * (1.0 + 1e-9))
+                if extra.size == 0:
+                    z = np.zeros(nU + nS)
+                    z[:nU] = x[:nU]
+                    z[nU + working] = x[nU:]
+                    self._working = working
+                    return z, "solved", iterations
+                working = np.union1d(working, extra)
+                continue
+            if flag == -1 and working.size < nS:
+                if not tried_first_step:
+                    first = np.unique(self._columns[: st.slots])
+                    working = np.union1d(working, first)
+                    tried_first_step = True
+                else:
+                    working = np.arange(nS)
+                continue
+            self._working = np.zeros(0, dtype=np.int64)
+            self._sense.clear()
+            return None, _DAQP_STATUS.get(flag, f"exitflag {flag}"), iterations
+        self._working = working
+        return None, "max_iter", iterations
 
 
 class OsqpDirect(QPSolver):

@@ -45,6 +45,18 @@ FALLBACK_KINDS = ("none", "backend", "shifted_plan", "brake")
 shifted by one step, or the model's braking input."""
 
 
+def buf_steps0(n: int) -> np.ndarray:
+    """`0, 1, ..., n-1` as floats (cached)."""
+    out = _STEPS.get(n)
+    if out is None:
+        out = _STEPS[n] = np.arange(n, dtype=float)
+        out.setflags(write=False)
+    return out
+
+
+_STEPS: dict[int, np.ndarray] = {}
+
+
 def _as_array(value, shape: tuple[int | None, ...], name: str) -> np.ndarray:
     arr = np.asarray(value, dtype=float)
     if arr.ndim != len(shape) or any(
@@ -257,6 +269,8 @@ class VOMPCController:
         if any(not 0 <= j < self.n_robots or j == self.index for j in self.neighbours):
             raise ValueError(f"neighbours {self.neighbours} must be other robots of the team")
         self.substeps = settings.substeps or None
+        self._neighbour_index = np.asarray(self.neighbours, dtype=int)
+        self._formation_shift = self.offset[None, None, :] - self.neighbour_offsets[None]
         self._plan_X: np.ndarray | None = None
         self._plan_U: np.ndarray | None = None
         self._plan_time: float | None = None
@@ -338,44 +352,67 @@ class VOMPCController:
         X = self.model.rollout(x0, U, dt, self.substeps)[:N]
         return X, U
 
+    def _buffers(self) -> dict[str, np.ndarray]:
+        """Per-structure work arrays of the stage (reused from step to step)."""
+        st = self.structure
+        key = (st.horizon, st.slots, len(self.neighbours))
+        if getattr(self, "_buffer_key", None) != key:
+            N, nx, M = st.horizon, st.nx, st.slots
+            C = np.zeros((N, OUTPUTS, nx))
+            C[:, 0, 0] = 1.0
+            C[:, 1, 1] = 1.0
+            self._buffer = {
+                "C": C,
+                "e": np.zeros((N, OUTPUTS)),
+                "reference": np.empty((N, OUTPUTS)),
+                "targets": np.zeros((N, len(self.neighbours), 2)),
+                "G": np.zeros((N, M, nx)),
+                "h": np.ones((N, M)),
+                "steps": np.arange(1, N + 1, dtype=float),
+                "used": 0,
+            }
+            self._buffer_key = key
+        return self._buffer
+
     def _stage(self, x0, t, Xg, Ug, obstacles: Obstacles, team: TeamPlan | None):
+        """StageData of one linearisation; its arrays are work buffers (copy to keep)."""
         model, s = self.model, self.settings
-        N, dt, M = s.horizon, s.dt, self.structure.slots
-        x_next, A, B = model.step_with_jacobians(Xg, Ug, dt, self.substeps)
-        c = x_next - np.einsum("kij,kj->ki", A, Xg) - np.einsum("kij,kj->ki", B, Ug)
-        Jw = model.world_velocity_jacobian(x_next)
-        w_next = model.world_velocity(x_next)
-        C = np.zeros((N, OUTPUTS, model.nx))
-        C[:, 0, 0] = 1.0
-        C[:, 1, 1] = 1.0
+        dt = s.dt
+        buf = self._buffers()
+        x_next, A, B = model.step_with_jacobians(Xg, Ug, dt, self.substeps, check=False)
+        c = x_next - np.matmul(A, Xg[:, :, None])[:, :, 0] - np.matmul(B, Ug[:, :, None])[:, :, 0]
+        Jw = model.world_velocity_jacobian(x_next, check=False)
+        w_next = model.world_velocity(x_next, check=False)
+        C, e = buf["C"], buf["e"]
         C[:, 2:, :] = Jw
-        e = np.zeros((N, OUTPUTS))
-        e[:, 2:] = w_next - np.einsum("kij,kj->ki", Jw, x_next)
-        times = t + dt * np.arange(1, N + 1)
-        reference = np.empty((N, OUTPUTS))
-        reference[:, :2] = self.leader.position(times) + self.offset
+        e[:, 2:] = w_next - np.matmul(Jw, x_next[:, :, None])[:, :, 0]
+        times = t + dt * buf["steps"]
+        reference = buf["reference"]
+        reference[:, :2] = self.leader.position(times)
+        reference[:, :2] += self.offset
         reference[:, 2:] = self.leader.velocity(times)
-        n_nb = len(self.neighbours)
-        targets = np.zeros((N, n_nb, 2))
-        if n_nb:
+        targets = buf["targets"]
+        if self.neighbours:
             if team is None:
                 raise ValueError("a controller with neighbours needs the team's predictions")
-            nb = np.asarray(self.neighbours)
-            targets[:] = (
-                team.positions[nb, 1:].transpose(1, 0, 2)
-                + (self.offset[None, :] - self.neighbour_offsets)[None]
-            )
-        G = np.zeros((N, M, model.nx))
-        h = np.ones((N, M))
-        rows = self._oca(Xg, t, obstacles, team)
+            targets[:] = team.positions[self._neighbour_index, 1:].transpose(1, 0, 2)
+            targets += self._formation_shift
+        G, h = buf["G"], buf["h"]
+        rows = self._oca(Xg, obstacles, team)
+        used = 0 if rows is None else rows["normals"].shape[1]
+        if used < buf.get("used", 0):  # sources removed since the last step: inert again
+            G[:, used:] = 0.0
+            h[:, used:] = 1.0
+        buf["used"] = used
         if rows is not None:
-            normals, offsets = rows["normals"], rows["offsets"]
-            used = normals.shape[1]
-            G[:, :used] = np.einsum("kmi,kij->kmj", normals, Jw)
+            normals = rows["normals"]
+            Gu = np.matmul(normals, Jw)
+            G[:, :used] = Gu
+            # n . (w(x̄) + J (x - x̄)) <= offset  ->  (n J) x <= offset - n . w(x̄) + (n J) x̄
             h[:, :used] = (
-                offsets
-                - np.einsum("kmi,ki->km", normals, w_next)
-                + np.einsum("kmj,kj->km", G[:, :used], x_next)
+                rows["offsets"]
+                + np.matmul(Gu, x_next[:, :, None])[:, :, 0]
+                - np.matmul(normals, w_next[:, :, None])[:, :, 0]
             )
         stage = StageData(x0, A, B, c, C, e, reference, targets, G, h)
         return stage, rows
@@ -389,52 +426,65 @@ class VOMPCController:
             out += [("robot", j) for j in range(team.n_robots) if j != self.index]
         return out
 
-    def _oca(self, Xg, t, obstacles: Obstacles, team: TeamPlan | None):
-        """OCA rows `(N, used)` from the guessed states (eq. 13 along the horizon)."""
+    def _oca(self, Xg, obstacles: Obstacles, team: TeamPlan | None):
+        """OCA rows `(N, used)` from the guessed states (eq. 13 along the horizon).
+
+        Row `k` uses the robot's guessed state `k` and every other disc predicted to
+        `t + k dt` (obstacles at constant velocity, robots from their broadcast plans).
+        """
         s = self.settings
         N, dt = s.horizon, s.dt
-        sources = self._sources(obstacles, team)
-        if not sources:
-            return None
-        p_a = self.model.position(Xg)
-        v_a = self.model.world_velocity(Xg)
-        pb, vb, radius, resp = [], [], [], []
-        if s.avoid_obstacles and len(obstacles):
-            pb.append(obstacles.predict(dt * np.arange(N)))
-            vb.append(np.broadcast_to(obstacles.velocities[None], (N, len(obstacles), 2)))
-            radius.append(self.safety_radius + obstacles.radii)
-            resp.append(np.full(len(obstacles), s.obstacle_responsibility))
-        if s.avoid_robots and team is not None and team.n_robots > 1:
-            others = np.array([j for j in range(team.n_robots) if j != self.index])
-            pb.append(team.positions[others, :N].transpose(1, 0, 2))
-            vb.append(team.velocities[others, :N].transpose(1, 0, 2))
-            radius.append(self.safety_radius + team.radii[others])
-            resp.append(np.full(others.size, s.robot_responsibility))
-        p_b = np.concatenate(pb, axis=1)
-        v_b = np.concatenate(vb, axis=1)
-        radius = np.concatenate(radius)
-        resp = np.concatenate(resp)
-        rows = oca_rows(
-            p_a[:, None, :],
-            v_a[:, None, :],
-            p_b,
-            v_b,
-            radius[None, :],
-            s.tau,
-            dt,
-            resp[None, :],
-            validate=False,
+        n_obs = len(obstacles) if s.avoid_obstacles else 0
+        others = (
+            self._others(team.n_robots)
+            if s.avoid_robots and team is not None and team.n_robots > 1
+            else None
         )
+        n_rob = 0 if others is None else others.size
+        used = n_obs + n_rob
+        if not used:
+            return None
+        p_a = Xg[:, None, :2]
+        v_a = self.model.world_velocity(Xg, check=False)[:, None, :]
+        p_b = np.empty((N, used, 2))
+        v_b = np.empty((N, used, 2))
+        radius = np.empty(used)
+        resp = np.empty(used)
+        if n_obs:
+            lead = dt * buf_steps0(N)
+            np.multiply(lead[:, None, None], obstacles.velocities[None], out=p_b[:, :n_obs])
+            p_b[:, :n_obs] += obstacles.positions[None]
+            v_b[:, :n_obs] = obstacles.velocities[None]
+            radius[:n_obs] = obstacles.radii
+            resp[:n_obs] = s.obstacle_responsibility
+        if n_rob:
+            p_b[:, n_obs:] = team.positions[others, :N].transpose(1, 0, 2)
+            v_b[:, n_obs:] = team.velocities[others, :N].transpose(1, 0, 2)
+            radius[n_obs:] = team.radii[others]
+            resp[n_obs:] = s.robot_responsibility
+        radius += self.safety_radius
+        rows = oca_rows(p_a, v_a, p_b, v_b, radius, s.tau, dt, resp, validate=False)
+        sources = [("obstacle", j) for j in range(n_obs)]
+        if n_rob:
+            sources += [("robot", int(j)) for j in others]
         return {
             "normals": rows.normals,
             "offsets": rows.offsets,
             "escape": rows.u,
             "inside": rows.inside,
-            "v_rel": v_a[:, None, :] - v_b,
-            "p_rel": p_b - p_a[:, None, :],
+            "v_rel": v_a - v_b,
+            "p_rel": p_b - p_a,
             "radius": radius,
             "sources": tuple(sources),
         }
+
+    def _others(self, n_robots: int) -> np.ndarray:
+        if getattr(self, "_others_key", None) != n_robots:
+            self._others_cache = np.array(
+                [j for j in range(n_robots) if j != self.index], dtype=int
+            )
+            self._others_key = n_robots
+        return self._others_cache
 
     # ---------------------------------------------------------------------- solve
 
@@ -464,7 +514,7 @@ class VOMPCController:
         obstacles = Obstacles.none() if obstacles is None else obstacles
         self._ensure_slots(obstacles, team)
         Xg, Ug = self._initial_guess(x0, float(t))
-        return self._stage(x0, float(t), Xg, Ug, obstacles, team)[0]
+        return self._stage(x0, float(t), Xg, Ug, obstacles, team)[0].copy()
 
     def build_qp(
         self,

@@ -177,7 +177,7 @@ class ORCAController:
         Breg = np.sqrt(reg)[:, None] * B
         H = 2.0 * (J.T @ J + Breg.T @ Breg + 1e-6 * np.eye(model.nu))
         f = 2.0 * (J.T @ r + Breg.T @ (np.sqrt(reg) * x_bar))
-        bound = model.input_bound
+        bound = np.array(model.input_bound, dtype=float)
         u, _f, flag, _info = daqp.solve(
             H, f, np.zeros((0, model.nu)), bound, -bound, np.zeros(model.nu, np.int32)
         )

@@ -22,6 +22,7 @@ __all__ = [
     "plot_tracking_errors",
     "plot_trajectories",
     "save_figures",
+    "snapshot_times",
 ]
 
 ROBOT_COLOURS = (
@@ -97,12 +98,33 @@ def plot_trajectories(log, ax=None, title: str | None = None) -> Figure:
     return fig
 
 
+def snapshot_times(log, count: int = 4, near: float = 1.5) -> np.ndarray:
+    """Instants [s] for `plot_snapshots`: spread over the encounters, then the end.
+
+    The encounter window is where some robot is within `near` [m] of an obstacle's edge
+    (its centre distance minus both body radii); without one, the quantiles of the run.
+    """
+    m = compute_metrics(log)
+    t = m.times
+    d = m.obstacle_distance
+    if d.shape[2]:
+        radii = np.asarray(log.meta.get("radii", np.zeros(d.shape[1])), dtype=float)
+        edge = m.min_obstacle_distance - m.min_obstacle_clearance - radii[:, None]
+        gap = d - radii[None, :, None] - edge[None]
+        close = np.flatnonzero(np.any(gap < near, axis=(1, 2)))
+        if close.size:
+            t0, t1 = m.sample_times[close[0]], m.sample_times[close[-1]]
+            inner = np.linspace(t0, t1, count - 1)
+            return np.append(inner, t[-1])
+    return np.quantile(t, np.linspace(1.0 / count, 1.0, count))
+
+
 def plot_snapshots(log, times=None, fig: Figure | None = None) -> Figure:
-    """The scene at four instants, like Fig. 7(a)-(d); `times` [s] default to quarters."""
+    """The scene at four instants, like Fig. 7(a)-(d); `times` [s] default to `snapshot_times`."""
     a = log.arrays()
     t = a["times"]
     if times is None:
-        times = np.quantile(t, [0.2, 0.4, 0.6, 1.0])
+        times = snapshot_times(log)
     fig = fig or Figure(figsize=(10, 8), layout="constrained")
     axes = fig.subplots(2, 2).ravel()
     for ax, ti, label in zip(axes, times, "abcd", strict=False):

@@ -12,8 +12,9 @@ Three backends solve the same QP (`vompc_edu.qp`):
 
 Every unit returns a `QPSolution` and never raises for a numerical failure: it reports a
 status. Inputs are checked finite before a solve; the answer is checked finite and
-feasible within `FEASIBILITY_TOL` after it. `"auto"` picks DAQP on the condensed form when
-the dense problem is small, PIQP on the sparse form otherwise.
+feasible within `FEASIBILITY_TOL` after it. On the direct backend `"auto"` is DAQP on the
+condensed form with slack variables added on demand, handing over to PIQP on the sparse
+form when a step needs many slacks; on qpsolvers it is PIQP, on cvxpy Clarabel.
 """
 
 from __future__ import annotations
@@ -36,7 +37,6 @@ from vompc_edu.qp import (
 )
 
 __all__ = [
-    "AUTO_DENSE_LIMIT",
     "FEASIBILITY_TOL",
     "QPSolution",
     "QPSolver",
@@ -49,9 +49,6 @@ __all__ = [
 
 FEASIBILITY_TOL = 1e-4
 """Largest accepted constraint violation of a returned point, relative to `1 + |rhs|`."""
-
-AUTO_DENSE_LIMIT = 100
-"""`"auto"` uses the dense (condensed) form up to this many variables `N nu + M`."""
 
 
 class UnknownSolverError(ValueError):
@@ -205,13 +202,15 @@ class DaqpDirect(QPSolver):
     (stationarity in $s_j$ with $\mu_j = \rho - \sum \lambda_r \ge 0$). Slacks that fail
     the test join $\mathcal S$ and the QP is solved again; when none fail, the point with
     $s_j = 0$ outside $\mathcal S$ satisfies the KKT conditions of the full QP, so it is
-    its optimum. $\mathcal S$ starts from the previous step's; a working QP that is
-    infeasible adds the slacks of the first horizon step, then all of them.
+    its optimum. $\mathcal S$ starts from the slacks in use at the previous step; a working QP
+    that is infeasible adds the slacks of the first horizon step, then all of them.
     """
 
     backend, name, form, module = "direct", "daqp", "condensed", "daqp"
     description = "dual active-set, dense; condensed form; slacks added on demand, warm start"
     max_rounds = 8
+    max_working: int | None = None
+    """Give up (status `"working_set_limit"`) when more slacks than this are needed."""
 
     def __init__(self, structure: QPStructure, time_limit: float | None = None) -> None:
         super().__init__(structure, time_limit)
@@ -269,11 +268,18 @@ class DaqpDirect(QPSolver):
                     z = np.zeros(nU + nS)
                     z[:nU] = x[:nU]
                     z[nU + working] = x[nU:]
-                    self._working = working
+                    # next step starts from the slacks in use now, not from every slack tried
+                    self._working = working[x[nU:] > 1e-9]
                     return z, "solved", iterations
                 working = np.union1d(working, extra)
+                if self.max_working is not None and working.size > self.max_working:
+                    self._working = np.zeros(0, dtype=np.int64)
+                    return None, "working_set_limit", iterations
                 continue
             if flag == -1 and working.size < nS:
+                if self.max_working is not None and tried_first_step:
+                    self._working = np.zeros(0, dtype=np.int64)
+                    return None, "working_set_limit", iterations
                 if not tried_first_step:
                     first = np.unique(self._columns[: st.slots])
                     working = np.union1d(working, first)
@@ -527,9 +533,50 @@ def _cvxpy_unit(solver: str) -> type[QPSolver]:
     return type(f"Cvxpy_{solver}", (CvxpyUnit,), {"name": solver})
 
 
+class AutoDirect(QPSolver):
+    """DAQP with slacks on demand while few slacks are active, PIQP on the sparse form beyond.
+
+    Most control steps need no slack or a few (DAQP on a small dense QP, tens of
+    microseconds); in a tight encounter many rows may need slack, and the dense QP grows
+    with every one while the sparse form does not. The step's result names the solver that
+    produced it.
+    """
+
+    backend, name, form, module = "direct", "auto", "condensed", "daqp"
+    description = "daqp with slacks on demand; piqp (sparse) when many slacks are active"
+
+    def __init__(self, structure: QPStructure, time_limit: float | None = None) -> None:
+        self.structure = structure
+        self.time_limit = time_limit
+        self.dense = DaqpDirect(structure, time_limit)
+        self.dense.max_working = max(8, 2 * structure.slots)
+        self.sparse = PiqpDirect(structure, time_limit)
+        self.assembler = self.dense.assembler
+        self.last_qp = None
+
+    @classmethod
+    def installed(cls) -> bool:
+        """Both DAQP and PIQP are needed."""
+        return _installed("daqp") and _installed("piqp")
+
+    def solve(self, stage: StageData) -> QPSolution:
+        """DAQP first; PIQP on the sparse form when DAQP gives up or fails."""
+        first = self.dense.solve(stage)
+        self.last_qp = self.dense.last_qp
+        if first.found:
+            return first
+        second = self.sparse.solve(stage)
+        second.assemble_time += first.assemble_time
+        second.solve_time += first.solve_time
+        self.last_qp = self.sparse.last_qp
+        return second
+
+
 # --------------------------------------------------------------------------- registry
 
-_DIRECT: dict[str, type[QPSolver]] = {u.name: u for u in (DaqpDirect, OsqpDirect, PiqpDirect)}
+_DIRECT: dict[str, type[QPSolver]] = {
+    u.name: u for u in (AutoDirect, DaqpDirect, OsqpDirect, PiqpDirect)
+}
 
 
 def available_solvers(backend: str = "direct") -> tuple[str, ...]:
@@ -573,10 +620,11 @@ def resolve_solver(backend: str, solver: str, structure: QPStructure) -> str:
     """The concrete solver name for `solver` (which may be `"auto"`), or UnknownSolverError."""
     names = available_solvers(backend)
     if solver == "auto":
-        dense_size = structure.n_inputs + structure.slots
-        preferred = ("daqp", "piqp", "osqp") if dense_size <= AUTO_DENSE_LIMIT else ("piqp", "osqp")
-        if backend == "cvxpy":
-            preferred = ("clarabel", "piqp", "osqp")
+        preferred = {
+            "direct": ("auto", "piqp", "daqp", "osqp"),
+            "qpsolvers": ("piqp", "clarabel", "osqp"),
+            "cvxpy": ("clarabel", "piqp", "osqp"),
+        }[backend]
         for name in preferred:
             if name in names:
                 return name

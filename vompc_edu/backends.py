@@ -122,13 +122,11 @@ class QPSolver:
     def solve(self, stage: StageData) -> QPSolution:
         """Assemble, check, solve, check; a failure is a status, not an exception."""
         t0 = time.perf_counter()
-        try:
-            stage.check_finite()
-        except ValueError:
-            return self._result("non_finite_input")
         qp = self.assembler.assemble(stage)
         self.last_qp = qp
         t1 = time.perf_counter()
+        if not (qp.is_finite() and np.isfinite(stage.x0.sum())):
+            return self._result("non_finite_input", assemble_time=t1 - t0)
         try:
             z, status, iterations = self._solve_qp(qp)
         except Exception as exc:  # a solver binding may raise anything

@@ -188,33 +188,50 @@ class StageData:
         return StageData(**{k: np.array(v, copy=True) for k, v in self.__dict__.items()})
 
 
-def _tracking_targets(
-    structure: QPStructure, stage: StageData
-) -> tuple[np.ndarray, np.ndarray, float]:
+class _TrackingTargets:
     """Collapse tracking and formation terms into one weighted target per output row.
 
     `w_p |p - r|^2 + w_f sum_j |p - q_j|^2 = W |p - t|^2 + const` with `W = w_p + w_f n`
-    and `t = (w_p r + w_f sum_j q_j) / W`. Returns `(W (N,4), t (N,4), const)`.
+    and `t = (w_p r + w_f sum_j q_j) / W`; the weights depend only on the structure, so
+    they are computed once.
     """
-    weights = structure.stage_weights()
-    target = np.array(stage.reference, dtype=float, copy=True)
-    const = 0.0
-    n_nb = structure.neighbours
-    w_f = structure.weights.formation
-    if n_nb and w_f > 0:
-        w_p = weights[:, 0].copy()
+
+    def __init__(self, structure: QPStructure) -> None:
+        self.weights = structure.stage_weights()
+        self.n = structure.neighbours
+        self.w_f = structure.weights.formation if self.n else 0.0
+        if self.w_f > 0:
+            self.w_p = self.weights[:, 0].copy()
+            total = self.w_p + self.w_f * self.n
+            self.share_r = (self.w_p / total)[:, None]
+            self.share_q = (self.w_f / total)[:, None]
+            self.total = total
+            self.weights[:, :2] = total[:, None]
+        self.weights.setflags(write=False)
+
+    def __call__(self, stage: StageData) -> tuple[np.ndarray, np.ndarray, float]:
+        """`(W (N,4), t (N,4), const)` for one step."""
+        if self.w_f <= 0:
+            return self.weights, stage.reference, 0.0
+        ref = stage.reference
         q = stage.neighbour_targets
-        total = w_p + w_f * n_nb
-        weighted = w_p[:, None] * target[:, :2] + w_f * q.sum(axis=1)
-        new_pos = weighted / total[:, None]
+        target = ref.copy()
+        target[:, :2] = self.share_r * ref[:, :2] + self.share_q * q.sum(axis=1)
         const = float(
-            np.sum(w_p * np.sum(target[:, :2] ** 2, axis=1))
-            + w_f * np.sum(q**2)
-            - np.sum(total * np.sum(new_pos**2, axis=1))
+            self.w_p @ np.einsum("ki,ki->k", ref[:, :2], ref[:, :2])
+            + self.w_f * np.vdot(q, q)
+            - self.total @ np.einsum("ki,ki->k", target[:, :2], target[:, :2])
         )
-        target[:, :2] = new_pos
-        weights[:, :2] = total[:, None]
-    return weights, target, const
+        return self.weights, target, const
+
+
+def _sum_is_finite(*arrays) -> bool:
+    """One cheap test for NaN or inf in several arrays: their sums (a NaN propagates)."""
+    total = 0.0
+    for a in arrays:
+        if a is not None:
+            total += float(np.sum(a.data if sp.issparse(a) else a))
+    return bool(np.isfinite(total))
 
 
 @dataclass
@@ -260,17 +277,14 @@ class QuadraticProgram:
         return out
 
     def is_finite(self) -> bool:
-        """True when no matrix or vector holds a NaN or inf (bounds may be infinite)."""
+        """True when no matrix or vector holds a NaN or inf (bounds may be infinite).
 
-        def ok(m) -> bool:
-            if m is None:
-                return True
-            data = m.data if sp.issparse(m) else m
-            return bool(np.all(np.isfinite(data)))
-
-        return all(ok(m) for m in (self.P, self.q, self.G, self.h, self.A, self.b)) and not (
-            np.any(np.isnan(self.lb)) or np.any(np.isnan(self.ub))
-        )
+        Tested on sums, which a NaN or inf entry makes non-finite; finite entries above
+        about 1e307 could overflow a sum and be reported too, which no QP here contains.
+        """
+        if not _sum_is_finite(self.P, self.q, self.G, self.h, self.A, self.b):
+            return False
+        return not (np.isnan(self.lb.sum()) or np.isnan(self.ub.sum()))
 
     def copy(self) -> QuadraticProgram:
         """Deep copy, independent of the assembler's buffers."""
@@ -370,11 +384,12 @@ class SparseAssembler:
         self._q = np.zeros(n)
         self._q[self.layout["s"]] = st.weights.slack
         self._reg = 2.0 * st.weights.regularisation * st.regularisation
+        self._targets = _TrackingTargets(st)
 
     def assemble(self, stage: StageData) -> QuadraticProgram:
         """Write this step's values into the fixed pattern."""
         st = self.structure
-        W, t, const = _tracking_targets(st, stage)
+        W, t, const = self._targets(stage)
         C = stage.C
         WC = W[:, :, None] * C
         Pxx = 2.0 * np.matmul(C.transpose(0, 2, 1), WC)
@@ -422,6 +437,13 @@ class CondensedAssembler:
         self.n = nU + nS
         self.layout = {"u": slice(0, nU), "s": slice(nU, nU + nS)}
         self._T = np.zeros((N, nx, 1 + nU))
+        self._E = np.zeros((N, nx, 1 + nU))
+        nu = st.nu
+        k = np.arange(N)[:, None, None]
+        self._e_k = np.broadcast_to(k, (N, nx, nu))
+        self._e_i = np.broadcast_to(np.arange(nx)[None, :, None], (N, nx, nu))
+        self._e_j = np.broadcast_to(1 + nu * k + np.arange(nu)[None, None, :], (N, nx, nu))
+        self._targets = _TrackingTargets(st)
         self._reg_idx = np.flatnonzero(st.regularisation > 0)
         reg_w = st.weights.regularisation * st.regularisation[self._reg_idx]
         self._reg_w = np.tile(reg_w, N)
@@ -438,23 +460,23 @@ class CondensedAssembler:
     def propagate(self, stage: StageData) -> np.ndarray:
         """`T (N, nx, 1 + N nu)` with `x_{k+1} = T[k] @ [1, U]` (the prediction matrices)."""
         st = self.structure
-        nu = st.nu
-        T = self._T
-        T[0].fill(0.0)
-        T[0, :, 0] = stage.A[0] @ stage.x0 + stage.c[0]
-        T[0, :, 1 : 1 + nu] = stage.B[0]
+        T, E = self._T, self._E
+        # E[k] = [c_k | 0 .. B_k .. 0], written in two vectorised assignments
+        E[:, :, 0] = stage.c
+        E[self._e_k, self._e_i, self._e_j] = stage.B
+        np.matmul(stage.A[0], stage.x0, out=T[0, :, 0])
+        T[0, :, 0] += E[0, :, 0]
+        T[0, :, 1:] = E[0, :, 1:]
         for k in range(1, st.horizon):
-            cols = 1 + k * nu
-            np.matmul(stage.A[k], T[k - 1, :, :cols], out=T[k, :, :cols])
-            T[k, :, 0] += stage.c[k]
-            T[k, :, cols : cols + nu] = stage.B[k]
+            np.matmul(stage.A[k], T[k - 1], out=T[k])
+            T[k] += E[k]
         return T
 
     def assemble(self, stage: StageData) -> QuadraticProgram:
         """Propagate, then form the dense Hessian, gradient and OCA rows."""
         st = self.structure
         N, M, nU = st.horizon, st.slots, st.n_inputs
-        W, t, const = _tracking_targets(st, stage)
+        W, t, const = self._targets(stage)
         T = self.propagate(stage)
         Ry = np.matmul(stage.C, T)
         Ry[:, :, 0] += stage.e - t

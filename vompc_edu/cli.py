@@ -6,6 +6,9 @@
     vompc scenarios
     vompc solvers
     vompc viewer [SCENARIO_OR_FILE] [--host H] [--port P]
+    vompc sweep STUDY_OR_FILE [--scheduler ADDRESS] [--workers N] [--out DIR]
+                [--format parquet|csv] [--limit N] [--dry-run] [--no-progress]
+    vompc report DIR [--out DIR]
 
 Bad input (a malformed scenario, an unknown solver, a bad number) ends with exit code 2 and
 one line on standard error naming what is wrong; no traceback.
@@ -51,6 +54,36 @@ def _port(text: str) -> int:
     return value
 
 
+def _count(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be a non-negative integer, got {value}")
+    return value
+
+
+_SCHEDULER_SCHEMES = ("tcp", "tls", "ws", "wss", "inproc", "ucx")
+
+
+def _scheduler_address(text: str) -> str:
+    scheme, sep, rest = text.partition("://")
+    if not sep:
+        scheme, rest = "tcp", text
+    host, colon, port = rest.rpartition(":")
+    if scheme not in _SCHEDULER_SCHEMES:
+        known = ", ".join(_SCHEDULER_SCHEMES)
+        raise argparse.ArgumentTypeError(
+            f"unknown scheme {scheme!r} in {text!r} (known: {known}); e.g. tcp://host:8786"
+        )
+    if scheme != "inproc" and (not colon or not host or not port.isdigit()):
+        raise argparse.ArgumentTypeError(
+            f"not a scheduler address: {text!r} (expected tcp://host:port)"
+        )
+    return text if sep else f"tcp://{text}"
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of `vompc` (exposed for the docs and tests)."""
     parser = _Parser(prog="vompc", description="VO-MPC formation control toolkit.")
@@ -78,6 +111,32 @@ def build_parser() -> argparse.ArgumentParser:
     )
     viewer.add_argument("--port", type=_port, default=8080)
     viewer.add_argument("--controller", default="vompc", choices=("vompc", "mpc", "orca"))
+
+    sweep = sub.add_parser("sweep", help="run a parameter sweep or Monte Carlo study on Dask")
+    sweep.add_argument("spec", help="packaged study name (e.g. encounters) or a .toml study file")
+    sweep.add_argument(
+        "--scheduler",
+        type=_scheduler_address,
+        default=None,
+        help="address of a running Dask scheduler (tcp://host:8786); "
+        "default: start a local cluster on this machine",
+    )
+    sweep.add_argument(
+        "--workers",
+        type=_count,
+        default=None,
+        help="local worker processes (default: CPUs); with --scheduler, wait for this many; "
+        "0 runs in this process without Dask",
+    )
+    sweep.add_argument("--out", type=Path, default=None, help="output directory (sweeps/NAME)")
+    sweep.add_argument("--format", default=None, choices=("parquet", "csv"), help="table format")
+    sweep.add_argument("--limit", type=_count, default=None, help="run at most N missing runs")
+    sweep.add_argument("--dry-run", action="store_true", help="check the study, count the runs")
+    sweep.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+    report = sub.add_parser("report", help="summary tables and figures of a sweep")
+    report.add_argument("directory", type=Path, help="a sweep's output directory")
+    report.add_argument("--out", type=Path, default=None, help="where to write (DIR/report)")
     return parser
 
 
@@ -147,11 +206,70 @@ def _cmd_viewer(args) -> int:
     return run_viewer(args.scenario, host=args.host, port=args.port, controller=args.controller)
 
 
+def _cmd_sweep(args) -> int:
+    from vompc_edu.sweep import load_spec, run_sweep
+
+    spec = load_spec(args.spec)
+    out = args.out if args.out is not None else Path("sweeps") / spec.name
+    if args.dry_run:
+        tasks = spec.tasks()
+        axes = ", ".join(f"{a.key} ({len(a.values)})" for a in spec.grid) or "none"
+        print(
+            f"{spec.name}: {len(tasks)} runs = {spec.n_grid} grid points x {spec.seeds} seeds; "
+            f"grid: {axes}; base scenario {spec.base.name!r} ({spec.base.duration:g} s)"
+        )
+        return 0
+    try:
+        summary = run_sweep(
+            spec,
+            out,
+            scheduler=args.scheduler,
+            workers=args.workers,
+            progress=not args.no_progress,
+            limit=args.limit,
+            fmt=args.format,
+        )
+    except ConnectionError as exc:
+        print(f"vompc: error: {str(exc).splitlines()[0]}", file=sys.stderr)
+        return 2
+    if summary.ran == 0:
+        where = "(nothing to run)"
+    elif summary.scheduler == "in-process":
+        where = "in this process"
+    else:
+        where = f"on {summary.workers} workers ({summary.scheduler} scheduler)"
+    print(
+        f"{spec.name}: {summary.total} runs: {summary.skipped} already done, {summary.ran} run "
+        f"now {where} in {summary.wall_time:.1f} s, {summary.failed} failed"
+        + (f", {summary.remaining} still missing" if summary.remaining else "")
+    )
+    print(f"results: {summary.results}")
+    return 0
+
+
+def _cmd_report(args) -> int:
+    from vompc_edu.report import make_report
+
+    report = make_report(args.directory, args.out)
+    table = report.tables["controllers"]
+    width = max(len(str(c)) for c in table["controller"])
+    for _, row in table.iterrows():
+        print(
+            f"{row['controller']:<{width}}  {row['runs']:>5} runs  collision rate "
+            f"{row['collision_rate']:.3f} [{row['rate_low']:.3f}, {row['rate_high']:.3f}]  "
+            f"min clearance {row['clearance_min']:.3f} m"
+        )
+    print(f"report: {report.markdown} ({len(report.figures)} figures)")
+    return 0
+
+
 COMMANDS = {
     "run": _cmd_run,
     "scenarios": _cmd_scenarios,
     "solvers": _cmd_solvers,
     "viewer": _cmd_viewer,
+    "sweep": _cmd_sweep,
+    "report": _cmd_report,
 }
 
 

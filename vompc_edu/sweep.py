@@ -97,6 +97,8 @@ MAX_RUNS = 1_000_000
 MAX_ENCOUNTER_OBSTACLES = 100
 PLACEMENT_ATTEMPTS = 1000
 """Draws tried per obstacle before the encounter is declared impossible."""
+CONNECT_TIMEOUT = 60.0
+"""Seconds to reach an existing scheduler and for its workers to join."""
 ERROR_LENGTH = 500
 """Longest error message kept in a failed row (characters)."""
 
@@ -1180,6 +1182,31 @@ _INT_COLUMNS = (
     "robot_steps",
     "robot_steps_solved",
 )
+_FLOAT_COLUMNS = (
+    "obstacle_speed_fraction",
+    "obstacle_speed_fraction_min",
+    "obstacle_speed",
+    "obstacle_radius_max",
+    "simulated_time",
+    "min_obstacle_clearance",
+    "min_robot_distance",
+    "min_robot_clearance",
+    "mean_tracking_error",
+    "mean_tracking_error_max",
+    "final_tracking_error",
+    "final_tracking_error_max",
+    "final_formation_error",
+    "final_formation_error_max",
+    "max_abs_input",
+    "input_bound",
+    "slack_total",
+    "slack_max",
+    "solve_time_median",
+    "solve_time_p90",
+    "solve_time_max",
+    "build_time_median",
+    "run_time",
+)
 _STR_COLUMNS = (
     "hash",
     "study",
@@ -1202,6 +1229,9 @@ def _normalise(df):
     for col in _INT_COLUMNS:
         if col in df:
             df[col] = pd.to_numeric(df[col], errors="coerce").astype("Int64")
+    for col in _FLOAT_COLUMNS:
+        if col in df:
+            df[col] = pd.to_numeric(df[col], errors="coerce").astype("float64")
     for col in _STR_COLUMNS:
         if col in df:
             df[col] = df[col].astype("string").fillna("")
@@ -1494,7 +1524,7 @@ def run_sweep(
     fmt: str | None = None,
     flush_rows: int = 50,
     flush_seconds: float = 5.0,
-    connect_timeout: float = 60.0,
+    connect_timeout: float | None = None,
 ) -> SweepSummary:
     """Run every missing run of `spec` and write the table into `out_dir`.
 
@@ -1520,9 +1550,11 @@ def run_sweep(
     flush_rows, flush_seconds
         Append finished rows to disk at least this often.
     connect_timeout
-        [s] to reach an existing scheduler and its workers.
+        [s] to reach an existing scheduler and its workers (`CONNECT_TIMEOUT` if None).
     """
     t0 = time.perf_counter()
+    if connect_timeout is None:
+        connect_timeout = CONNECT_TIMEOUT
     if workers is not None and (isinstance(workers, bool) or int(workers) < 0):
         raise ValueError(f"workers must be a non-negative integer, got {workers!r}")
     if limit is not None and int(limit) < 0:

@@ -37,6 +37,10 @@ CONTROLLER_LABELS = {"vompc": "VO-MPC", "orca": "ORCA", "mpc": "MPC without VO"}
 """Names of the controller kinds in tables and legends."""
 
 _COLOURS = {"vompc": "tab:blue", "orca": "tab:orange", "mpc": "tab:red"}
+_MARKERS = {"vompc": "o", "orca": "s", "mpc": "^"}
+_DODGE = 0.008
+"""Horizontal shift between controllers in the speed plots [fraction of top speed], so
+equal values (two controllers without a collision) stay visible side by side."""
 _Z95 = 1.959963984540054
 """Two-sided 95 % quantile of the standard normal distribution."""
 
@@ -351,7 +355,8 @@ def _figure(ncols: int = 1, width: float = 6.0, height: float = 4.0):
 def plot_collision_rate(speed_table, controllers: list[str]):
     """Collision rate against obstacle speed, one line per controller, Wilson bars."""
     fig, (ax,) = _figure()
-    for c in controllers:
+    for k, c in enumerate(controllers):
+        shift = (k - (len(controllers) - 1) / 2) * _DODGE
         g = speed_table[speed_table["controller"] == _label(c)]
         g = g[g["runs"] > 0]
         rate = g["collision_rate"].to_numpy(float)
@@ -359,10 +364,10 @@ def plot_collision_rate(speed_table, controllers: list[str]):
         # the interval holds the rate; clip the rounding at k = 0 and k = n
         err = np.clip(np.vstack([rate - low, high - rate]), 0.0, None)
         ax.errorbar(
-            g["speed_mid"],
+            g["speed_mid"] + shift,
             rate,
             yerr=err,
-            marker="o",
+            marker=_MARKERS.get(c, "o"),
             capsize=3,
             label=_label(c),
             color=_COLOURS.get(c),
@@ -371,7 +376,7 @@ def plot_collision_rate(speed_table, controllers: list[str]):
     ax.set_ylabel("collision rate (runs with a collision)")
     ax.set_ylim(-0.03, 1.03)
     ax.grid(alpha=0.3)
-    ax.legend()
+    fig.legend(loc="outside lower center", ncols=len(controllers))
     ax.set_title("Collision rate against obstacle speed (95 % Wilson intervals)")
     return fig
 
@@ -379,7 +384,8 @@ def plot_collision_rate(speed_table, controllers: list[str]):
 def plot_clearance(ok, speed_table, controllers: list[str]):
     """Minimum obstacle clearance of every run against its obstacle speed, with bin medians."""
     fig, (ax,) = _figure()
-    for c in controllers:
+    for k, c in enumerate(controllers):
+        shift = (k - (len(controllers) - 1) / 2) * _DODGE
         g = ok[ok["controller"] == c]
         colour = _COLOURS.get(c)
         ax.scatter(
@@ -390,13 +396,20 @@ def plot_clearance(ok, speed_table, controllers: list[str]):
             color=colour,
         )
         m = speed_table[speed_table["controller"] == _label(c)]
-        ax.plot(m["speed_mid"], m["clearance_median"], marker="s", label=_label(c), color=colour)
+        ax.plot(
+            m["speed_mid"] + shift,
+            m["clearance_median"],
+            marker=_MARKERS.get(c, "o"),
+            markeredgecolor="k",
+            label=_label(c),
+            color=colour,
+        )
     ax.axhline(0.0, color="k", lw=1, ls="--")
     ax.text(ax.get_xlim()[0], 0.0, " collision below", va="bottom", fontsize=8)
     ax.set_xlabel("obstacle speed / robot top speed")
     ax.set_ylabel("minimum obstacle clearance [m]")
     ax.grid(alpha=0.3)
-    ax.legend(title="bin median")
+    fig.legend(title="bin median", loc="outside lower center", ncols=len(controllers))
     ax.set_title("Clearance left to the obstacle (per run; lines: bin medians)")
     return fig
 

@@ -1533,7 +1533,8 @@ def run_sweep(
     spec
         The study.
     out_dir
-        Output directory (created): `results.parquet` or `.csv`, `spec.toml`, `sweep.json`.
+        Output directory (created): `results.parquet` or `.csv`, `spec.toml` (the study),
+        `base_scenario.toml` (its base scenario with every setting), `sweep.json` (history).
     scheduler
         Address of a running Dask scheduler (`tcp://host:8786`); None starts a
         `LocalCluster` on this machine and stops it at the end.
@@ -1570,6 +1571,7 @@ def run_sweep(
     if limit is not None:
         pending = pending[: int(limit)]
     (out / "spec.toml").write_text(spec.text or "", encoding="utf-8")
+    (out / "base_scenario.toml").write_text(spec.base.to_toml(), encoding="utf-8")
     mode = "in-process" if workers == 0 else (scheduler or "local")
     n_workers = 0
     ran = failed = 0

@@ -1,0 +1,68 @@
+"""Run a packaged study, write its report, and put the report into docs/sweeps.md.
+
+    python scripts/run_encounters_study.py [--study encounters] [--out sweeps/encounters]
+                                           [--workers 2] [--scheduler tcp://host:8786]
+
+The sweep resumes: a rerun only executes missing runs, so this also refreshes the docs from
+results already computed. Figures are copied to docs/images/STUDY-*.png and the report's
+tables replace the text between the `<!-- STUDY-report:start -->` and `:end -->` markers
+in docs/sweeps.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import shutil
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from vompc_edu.report import make_report  # noqa: E402
+from vompc_edu.sweep import load_spec, run_sweep  # noqa: E402
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--study", default="encounters")
+    parser.add_argument("--out", type=Path, default=None)
+    parser.add_argument("--workers", type=int, default=None)
+    parser.add_argument("--scheduler", default=None)
+    parser.add_argument("--docs", type=Path, default=ROOT / "docs")
+    args = parser.parse_args(argv)
+
+    spec = load_spec(args.study)
+    out = args.out or ROOT / "sweeps" / spec.name
+    summary = run_sweep(spec, out, scheduler=args.scheduler, workers=args.workers)
+    print(
+        f"{spec.name}: {summary.ran} runs now, {summary.skipped} already done, "
+        f"{summary.failed} failed, {summary.wall_time:.1f} s"
+    )
+    report = make_report(out, dpi=90)
+    images = args.docs / "images"
+    images.mkdir(parents=True, exist_ok=True)
+    text = report.markdown.read_text("utf-8")
+    for path in report.figures:
+        target = images / f"{spec.name}-{path.name}"
+        shutil.copyfile(path, target)
+        text = text.replace(f"]({path.name})", f"](images/{target.name})")
+    # the report's own title becomes a sub-section of the docs page
+    body = re.sub(r"^# .*\n", "", text, count=1)
+    body = re.sub(r"^## ", "#### ", body, flags=re.M)
+    page = args.docs / "sweeps.md"
+    start, end = f"<!-- {spec.name}-report:start -->", f"<!-- {spec.name}-report:end -->"
+    content = page.read_text("utf-8")
+    if start not in content or end not in content:
+        print(f"{page}: no {start} ... {end} markers; report left in {report.markdown}")
+        return 1
+    head, rest = content.split(start, 1)
+    _, tail = rest.split(end, 1)
+    page.write_text(f"{head}{start}\n{body.strip()}\n{end}{tail}", encoding="utf-8")
+    print(f"updated {page} and {len(report.figures)} figures in {images}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -52,16 +52,24 @@ def main(argv: list[str] | None = None) -> int:
     body = re.sub(r"^# .*\n", "", text, count=1)
     body = re.sub(r"^## ", "#### ", body, flags=re.M)
     page = args.docs / "sweeps.md"
-    start, end = f"<!-- {spec.name}-report:start -->", f"<!-- {spec.name}-report:end -->"
     content = page.read_text("utf-8")
-    if start not in content or end not in content:
-        print(f"{page}: no {start} ... {end} markers; report left in {report.markdown}")
+    if f"<!-- {spec.name}-report:start -->" not in content:
+        print(f"{page}: no markers for {spec.name}; report left in {report.markdown}")
         return 1
-    head, rest = content.split(start, 1)
-    _, tail = rest.split(end, 1)
-    page.write_text(f"{head}{start}\n{body.strip()}\n{end}{tail}", encoding="utf-8")
+    content = replace_section(content, f"{spec.name}-report", body.strip())
+    if f"<!-- {spec.name}-spec:start -->" in content:
+        content = replace_section(content, f"{spec.name}-spec", f"```toml\n{spec.text}```")
+    page.write_text(content, encoding="utf-8")
     print(f"updated {page} and {len(report.figures)} figures in {images}")
     return 0
+
+
+def replace_section(content: str, marker: str, body: str) -> str:
+    """Replace the text between `<!-- marker:start -->` and `<!-- marker:end -->`."""
+    start, end = f"<!-- {marker}:start -->", f"<!-- {marker}:end -->"
+    head, rest = content.split(start, 1)
+    _, tail = rest.split(end, 1)
+    return f"{head}{start}\n{body}\n{end}{tail}"
 
 
 if __name__ == "__main__":

@@ -547,3 +547,12 @@ def test_make_report_writes_tables_and_figures(tmp_path):
     for label in ("VO-MPC", "ORCA", "MPC without VO", "## Failed runs"):
         assert label in text
     assert (tmp_path / "report" / "controllers.csv").exists()
+
+
+def test_docs_show_the_packaged_encounters_study_verbatim():
+    docs = (ROOT / "docs" / "sweeps.md").read_text()
+    study = (ROOT / "vompc_edu" / "studies" / "encounters.toml").read_text()
+    assert f"```toml\n{study}```" in docs
+    for image in ("encounters-collision_rate_vs_speed.png", "encounters-clearance_vs_speed.png"):
+        assert f"(images/{image})" in docs
+        assert (ROOT / "docs" / "images" / image).is_file()

@@ -243,6 +243,8 @@ def _cmd_sweep(args) -> int:
         f"now {where} in {summary.wall_time:.1f} s, {summary.failed} failed"
         + (f", {summary.remaining} still missing" if summary.remaining else "")
     )
+    if summary.extra:
+        print(f"{summary.extra} rows from runs outside this study kept in the table")
     print(f"results: {summary.results}")
     return 0
 

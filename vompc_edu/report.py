@@ -541,12 +541,22 @@ def make_report(
     if history:
         wall = sum(float(h.get("wall_time", 0.0)) for h in history)
         runs = sum(int(h.get("ran", 0)) for h in history)
-        where = "; ".join(
-            f"{h.get('ran')} runs in {float(h.get('wall_time', 0.0)):.1f} s on "
-            f"{h.get('workers', '?')} workers ({h.get('scheduler', '?')}, {h.get('host', '?')})"
-            for h in history
-        )
-        lines += [f"Wall time: {wall:.1f} s for {runs} runs ({where}).", ""]
+
+        def where(h: dict) -> str:
+            scheduler = h.get("scheduler", "?")
+            if scheduler == "in-process":
+                return f"in one process on host {h.get('host', '?')}"
+            kind = "a local cluster" if scheduler == "local" else f"the cluster at {scheduler}"
+            return f"on {h.get('workers', '?')} workers of {kind}, host {h.get('host', '?')}"
+
+        if len(history) == 1:
+            lines += [f"Wall time: {wall:.1f} s for {runs} runs {where(history[0])}.", ""]
+        else:
+            parts = "; ".join(
+                f"{h.get('ran')} runs in {float(h.get('wall_time', 0.0)):.1f} s {where(h)}"
+                for h in history
+            )
+            lines += [f"Wall time: {wall:.1f} s for {runs} runs ({parts}).", ""]
     lines += [
         "## Per controller",
         "",

@@ -1505,6 +1505,9 @@ class SweepSummary:
     """Runs of the study without a succeeded row (failed ones, and any beyond a `limit`)."""
     wall_time: float
     """[s] from start to the consolidated table."""
+    extra: int
+    """Rows in the table that no run of this study describes (from an earlier version of
+    it); they are kept."""
     workers: int
     scheduler: str
 
@@ -1591,9 +1594,10 @@ def run_sweep(
     table = store.consolidate()
     ok = set(table.loc[table["status"] == "ok", "hash"].tolist())
     remaining = sum(1 for t in tasks if t["hash"] not in ok)
+    extra = len(set(table["hash"]) - {t["hash"] for t in tasks})
     wall = time.perf_counter() - t0
     summary = SweepSummary(
-        out, store.path, len(tasks), skipped, ran, failed, remaining, wall, n_workers, mode
+        out, store.path, len(tasks), skipped, ran, failed, remaining, wall, extra, n_workers, mode
     )
     _append_history(out / "sweep.json", spec, summary)
     return summary

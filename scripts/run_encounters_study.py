@@ -1,6 +1,6 @@
 """Run a packaged study, write its report, and put the report into docs/sweeps.md.
 
-    python scripts/run_encounters_study.py [--study encounters] [--out sweeps/encounters]
+    python scripts/run_encounters_study.py [--study encounters] [--out results/sweeps/encounters]
                                            [--workers 2] [--scheduler tcp://host:8786]
 
 The sweep resumes: a rerun only executes missing runs, so this also refreshes the docs from
@@ -34,7 +34,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
 
     spec = load_spec(args.study)
-    out = args.out or ROOT / "sweeps" / spec.name
+    out = args.out or ROOT / "results" / "sweeps" / spec.name
     summary = run_sweep(spec, out, scheduler=args.scheduler, workers=args.workers)
     print(
         f"{spec.name}: {summary.ran} runs now, {summary.skipped} already done, "

@@ -118,6 +118,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--scheduler",
         type=_scheduler_address,
         default=None,
+        metavar="ADDRESS",
         help="address of a running Dask scheduler (tcp://host:8786); "
         "default: start a local cluster on this machine",
     )
@@ -125,12 +126,21 @@ def build_parser() -> argparse.ArgumentParser:
         "--workers",
         type=_count,
         default=None,
+        metavar="N",
         help="local worker processes (default: CPUs); with --scheduler, wait for this many; "
         "0 runs in this process without Dask",
     )
-    sweep.add_argument("--out", type=Path, default=None, help="output directory (sweeps/NAME)")
+    sweep.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="output directory (results/sweeps/NAME)",
+    )
     sweep.add_argument("--format", default=None, choices=("parquet", "csv"), help="table format")
-    sweep.add_argument("--limit", type=_count, default=None, help="run at most N missing runs")
+    sweep.add_argument(
+        "--limit", type=_count, default=None, metavar="N", help="run at most N missing runs"
+    )
     sweep.add_argument("--dry-run", action="store_true", help="check the study, count the runs")
     sweep.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -210,7 +220,7 @@ def _cmd_sweep(args) -> int:
     from vompc_edu.sweep import load_spec, run_sweep
 
     spec = load_spec(args.spec)
-    out = args.out if args.out is not None else Path("sweeps") / spec.name
+    out = args.out if args.out is not None else Path("results") / "sweeps" / spec.name
     if args.dry_run:
         tasks = spec.tasks()
         axes = ", ".join(f"{a.key} ({len(a.values)})" for a in spec.grid) or "none"

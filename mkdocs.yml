@@ -21,3 +21,4 @@ extra_javascript:
 nav:
   - Home: index.md
   - Scenario file format: scenario-format.md
+  - Sweeps and Monte Carlo studies: sweeps.md

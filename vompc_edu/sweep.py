@@ -1094,22 +1094,6 @@ def failed_row(task: Mapping[str, Any], exc: BaseException, run_time: float = ma
     return row
 
 
-def _writable_bounds(sim) -> None:
-    """Give each ORCA controller a model copy whose `input_bound` is writable.
-
-    `ORCAController.track_velocity` passes the model's read-only `input_bound` to
-    `daqp.solve`, which needs a writable buffer; the copy has the same parameters.
-    """
-    import copy
-
-    for c in sim.controllers:
-        bound = getattr(c.model, "input_bound", None)
-        if isinstance(bound, np.ndarray) and not bound.flags.writeable:
-            model = copy.copy(c.model)
-            model.input_bound = np.array(bound, dtype=float)
-            c.model = model
-
-
 def run_task(task: Mapping[str, Any]) -> dict[str, Any]:
     """Execute one run and return its row; never raises for a failing run.
 
@@ -1134,10 +1118,7 @@ def run_task(task: Mapping[str, Any]) -> dict[str, Any]:
         row = _base_row(task)
         scenario = scenario_from_toml(task["scenario"], f"run {task.get('run')}")
         row["scenario"] = scenario.name
-        sim = Simulation(scenario, task["controller"])
-        if task["controller"] == "orca":
-            _writable_bounds(sim)
-        log = sim.run()
+        log = Simulation(scenario, task["controller"]).run()
         metrics = compute_metrics(log).to_dict()
         row.update({"status": "ok", "error": ""})
         row.update(_flatten_metrics(metrics, log.arrays()))

@@ -248,6 +248,7 @@ class ORCAController:
             fallback="none" if status == "solved" else "brake",
             halfplanes=hp,
             slack=slack,
+            slack_first=slack,
             objective=float(np.sum((v_des - v_pref) ** 2)),
             solve_time=t2 - t1,
             build_time=t1 - t0,

@@ -63,6 +63,9 @@ class Metrics:
     """Sum over steps and robots of the slack used [m/s]."""
     slack_max: float
     steps_with_slack: int
+    slack_first_total: float
+    """Slack of the first rows only (the velocity applied next) [m/s]."""
+    steps_with_first_slack: int
     status_counts: dict[str, int]
     fallback_counts: dict[str, int]
     solve_time_median: float
@@ -120,6 +123,8 @@ class Metrics:
             "slack_total": clean(self.slack_total),
             "slack_max": clean(self.slack_max),
             "steps_with_slack": self.steps_with_slack,
+            "slack_first_total": clean(self.slack_first_total),
+            "steps_with_first_slack": self.steps_with_first_slack,
             "status_counts": dict(self.status_counts),
             "fallback_counts": dict(self.fallback_counts),
             "fallbacks": self.fallbacks,
@@ -155,6 +160,10 @@ class Metrics:
             (
                 "slack total [m/s], steps with slack",
                 f"{self.slack_total:.4f}, {self.steps_with_slack}",
+            ),
+            (
+                "first-row slack [m/s], steps with it",
+                f"{self.slack_first_total:.4f}, {self.steps_with_first_slack}",
             ),
             ("solver status", st or "-"),
             ("fallbacks", fb or "none"),
@@ -231,6 +240,7 @@ def compute_metrics(log) -> Metrics:
     inputs = a["inputs"]
     bound = meta.get("input_bound", [math.inf])
     slack = a["slack"]
+    slack_first = a.get("slack_first", np.zeros_like(slack))
     solve_time = a["solve_time"]
     build_time = a["build_time"]
     status_counts = Counter(a["status"].reshape(-1).tolist()) if a["status"].size else Counter()
@@ -267,6 +277,10 @@ def compute_metrics(log) -> Metrics:
         slack_total=float(np.sum(slack)) if slack.size else 0.0,
         slack_max=float(np.max(slack)) if slack.size else 0.0,
         steps_with_slack=int(np.count_nonzero(np.any(slack > 1e-6, axis=1))) if slack.size else 0,
+        slack_first_total=float(np.sum(slack_first)) if slack_first.size else 0.0,
+        steps_with_first_slack=(
+            int(np.count_nonzero(np.any(slack_first > 1e-6, axis=1))) if slack_first.size else 0
+        ),
         status_counts=dict(status_counts),
         fallback_counts=dict(fallback_counts),
         solve_time_median=float(np.median(solve_time)) if solve_time.size else math.nan,

@@ -184,7 +184,11 @@ class StepResult:
     """One of `FALLBACK_KINDS`."""
     halfplanes: HalfPlaneRows
     slack: np.ndarray
-    """`(M,)` slack used per source [m/s] (0 when every OCA row holds)."""
+    """`(M,)` slack used per source, the largest over its rows [m/s] (0 when every row holds)."""
+    slack_first: np.ndarray
+    """`(M,)` slack of each source's first row, the one on the velocity about to be applied
+    [m/s]; slack further along the horizon mostly marks rows built at a guessed state that
+    the next steps will revise."""
     objective: float
     solve_time: float
     """Solver wall time over all iterations and attempts [s]."""
@@ -588,11 +592,14 @@ class VOMPCController:
             X, U = solution.X, solution.U
             slack = solution.s if solution.s is not None else np.zeros(self.structure.n_slack)
             if self.structure.slack_per_row and slack.size:
-                slack = slack.reshape(s.horizon, -1).max(axis=0)
+                per_row = slack.reshape(s.horizon, -1)
+                slack, slack_first = per_row.max(axis=0), per_row[0]
+            else:
+                slack_first = slack
             solver_name, backend, objective = solution.solver, solution.backend, solution.objective
         else:
             X, U, fallback = self._emergency_plan(x0, t)
-            slack = np.zeros(self.structure.slots)
+            slack = slack_first = np.zeros(self.structure.slots)
             solver_name, backend, objective = "", "", math.nan
         halfplanes = self._halfplane_rows(rows, X)
         self._plan_X, self._plan_U, self._plan_time = X, U, t
@@ -606,6 +613,7 @@ class VOMPCController:
             fallback=fallback,
             halfplanes=halfplanes,
             slack=np.asarray(slack, dtype=float)[: halfplanes.used].copy(),
+            slack_first=np.asarray(slack_first, dtype=float)[: halfplanes.used].copy(),
             objective=objective,
             solve_time=solve_time,
             build_time=build_time,

@@ -52,7 +52,8 @@ class SimLog:
     `obstacle_positions (K+1, n_obs, 2)` [m] (NaN rows for obstacles absent at that step),
     `obstacle_velocities`, `obstacle_radii (K+1, n_obs)`; `predictions (K, n, N+1, nx)`;
     `halfplane_normals (K, n, N, M, 2)`, `halfplane_offsets (K, n, N, M)`;
-    `status`, `fallback`, `solver (K, n)` strings; `solve_time`, `build_time`, `slack`,
+    `status`, `fallback`, `solver (K, n)` strings; `solve_time`, `build_time`, `slack` (per
+    robot, summed over sources of the largest row slack), `slack_first` (first rows only),
     `objective (K, n)`; `iterations (K, n)`; `sample_times (K*S+1,)`,
     `sample_positions (K*S+1, n, 2)` [m] positions at finer times for distance metrics.
     """
@@ -71,6 +72,7 @@ class SimLog:
         "solve_time",
         "build_time",
         "slack",
+        "slack_first",
         "objective",
         "iterations",
     )
@@ -123,6 +125,7 @@ class SimLog:
         r["solve_time"].append([res.solve_time for res in results])
         r["build_time"].append([res.build_time for res in results])
         r["slack"].append([res.slack_total for res in results])
+        r["slack_first"].append([float(np.sum(res.slack_first)) for res in results])
         r["objective"].append([res.objective for res in results])
         r["iterations"].append([res.iterations for res in results])
         self._cache = None
@@ -148,6 +151,7 @@ class SimLog:
             "solve_time",
             "build_time",
             "slack",
+            "slack_first",
             "objective",
             "sample_times",
         ):

@@ -58,9 +58,7 @@ def random_structure(
 ) -> QPStructure:
     regularisation = np.zeros(nx)
     if reg:
-        regularisation[rng.choice(nx, size=max(1, nx // 3), replace=False)] = rng.uniform(
-            0.2, 2.0
-        )
+        regularisation[rng.choice(nx, size=max(1, nx // 3), replace=False)] = rng.uniform(0.2, 2.0)
     return QPStructure(
         horizon=horizon,
         nx=nx,

@@ -1,0 +1,392 @@
+"""The solver registry: every installed (backend, solver) solves the same recorded QPs alike.
+
+The recorded QPs are the `StageData` of closed-loop runs of `paper_formation` and
+`paper_obstacles` (`tests/golden/stages.npz`, written by `scripts/make_golden.py`), among
+them steps with active OCA rows, rows inside the velocity obstacle and slack. The reference
+is Clarabel at 1e-11 on the sparse form, called through qpsolvers (not through a unit).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+import qpsolvers
+
+from vompc_edu.backends import (
+    AUTO_DENSE_LIMIT,
+    FEASIBILITY_TOL,
+    QPSolution,
+    QPSolver,
+    UnknownSolverError,
+    available_solvers,
+    make_solver,
+    resolve_solver,
+    solver_table,
+)
+from vompc_edu.qp import QPStructure, SparseAssembler, StageData
+from vompc_edu.settings import CostWeights
+
+GOLDEN = Path(__file__).parent / "golden"
+STAGE_FIELDS = ("x0", "A", "B", "c", "C", "e", "reference", "neighbour_targets", "G", "h")
+
+
+def load_recorded() -> list[tuple[dict, QPStructure, StageData]]:
+    with np.load(GOLDEN / "stages.npz") as data:
+        index = json.loads(str(data["index_json"]))
+        out = []
+        for k, meta in enumerate(index):
+            fields = dict(meta["structure"])
+            fields["weights"] = CostWeights(**fields["weights"])
+            stage = StageData(**{f: np.array(data[f"s{k}_{f}"]) for f in STAGE_FIELDS})
+            out.append((meta, QPStructure(**fields), stage))
+    return out
+
+
+RECORDED = load_recorded()
+
+SOLVERS: dict[tuple[str, str], tuple[float, int, str]] = {
+    # (backend, solver): (atol of the first input [N], reported failures allowed, why)
+    ("direct", "daqp"): (1e-7, 0, "dual active set: exact up to rounding (measured 4e-9)"),
+    ("direct", "piqp"): (1e-5, 0, "interior point at eps_abs 1e-8, eps_rel 1e-9 (1.3e-6)"),
+    ("direct", "osqp"): (
+        5e-3,
+        4,
+        "ADMM at eps 1e-6, 20000 iterations: max_iter on the three hardest QPs, and it "
+        "accepts 'solved inaccurate' (measured up to 2.5e-3 off when warm-started)",
+    ),
+    ("qpsolvers", "clarabel"): (1e-5, 0, "interior point at its default 1e-8 (1.9e-6)"),
+    ("qpsolvers", "daqp"): (1e-7, 0, "dual active set on the condensed form (4e-9)"),
+    ("qpsolvers", "highs"): (
+        1e-5,
+        0,
+        "HiGHS' QP solver (DESIGN.md saw failures in closed loop; here all 14 solve, 1.4e-6)",
+    ),
+    ("qpsolvers", "osqp"): (
+        5e-3,
+        6,
+        "ADMM at eps 1e-6 without warm start: no solution within 20000 iterations on 5 of 14",
+    ),
+    ("qpsolvers", "piqp"): (1e-5, 0, "interior point at eps_abs 1e-8, eps_rel 1e-9 (1.3e-6)"),
+    ("qpsolvers", "proxqp"): (1e-6, 0, "proximal ALM at eps_abs 1e-9, condensed form (4e-8)"),
+    ("qpsolvers", "quadprog"): (1e-7, 0, "Goldfarb-Idnani dual active set (4e-9)"),
+    ("qpsolvers", "scs"): (1e-5, 0, "conic ADMM at eps 1e-7 (7e-7)"),
+    ("cvxpy", "clarabel"): (1e-4, 0, "default 1e-8 on cvxpy's own scaling of the problem (3e-5)"),
+    ("cvxpy", "daqp"): (1e-7, 0, "dual active set (4e-9)"),
+    ("cvxpy", "highs"): (1e-5, 0, "as on qpsolvers (1.4e-6)"),
+    ("cvxpy", "osqp"): (
+        5e-3,
+        7,
+        "ADMM at eps 1e-6, 20000 iterations: user_limit on 6 of 14; an answer it calls "
+        "solved must still be as close as on the other backends",
+    ),
+    ("cvxpy", "piqp"): (1e-5, 0, "interior point at eps_abs 1e-8 (1.6e-6)"),
+    ("cvxpy", "scs"): (1e-4, 0, "conic ADMM at eps 1e-7 on cvxpy's scaling (3.4e-5)"),
+}
+"""Each installed solver's stated tolerance on the first input (the bound is 4.2 N).
+
+A reported failure (`found = False`) is allowed up to the stated count: the controller's
+fallback chain handles it. An answer reported as solved must be within the tolerance."""
+
+SKIP: dict[tuple[str, str], str] = {
+    ("cvxpy", "proxqp"): (
+        "cvxpy runs ProxQP at its default tolerances with warm start off; it reports 4 of "
+        "the 14 recorded QPs infeasible although every one is feasible by construction "
+        "(slack on every OCA row): DESIGN.md known traps, ProxQP defaults"
+    ),
+    ("direct", "qpalm"): "QPALM at default tolerances is off by 1e-2 (DESIGN.md known traps)",
+    ("qpsolvers", "qpalm"): "QPALM at default tolerances is off by 1e-2 (DESIGN.md known traps)",
+}
+
+SUBSET: dict[tuple[str, str], str] = {
+    ("cvxpy", "daqp"): "cvxpy's DAQP interface takes ~0.5 s per solve here",
+    ("cvxpy", "osqp"): "ADMM through cvxpy at eps 1e-6 takes ~0.5 s per solve",
+    ("cvxpy", "scs"): "SCS through cvxpy at eps 1e-7 takes ~1 s per solve",
+}
+"""Solvers run on `SUBSET_STAGES` only, to keep the suite fast (the reason is the cost)."""
+
+SUBSET_STAGES = ("first step", "most slack", "active obstacle rows", "inside the velocity")
+
+
+def reference_first_inputs() -> list[np.ndarray]:
+    out = []
+    for _, st, stage in RECORDED:
+        asm = SparseAssembler(st)
+        qp = asm.assemble(stage)
+        sol = qpsolvers.solve_problem(
+            qp.to_qpsolvers(),
+            solver="clarabel",
+            tol_gap_abs=1e-11,
+            tol_gap_rel=1e-11,
+            tol_feas=1e-11,
+            tol_ktratio=1e-10,
+        )
+        assert sol.found
+        out.append(asm.unpack(np.asarray(sol.x), stage)[1][0].copy())
+    return out
+
+
+@pytest.fixture(scope="module")
+def reference():
+    return reference_first_inputs()
+
+
+def installed_rows() -> list[tuple[str, str]]:
+    return [(r["backend"], r["solver"]) for r in solver_table()]
+
+
+def solver_params():
+    for key in installed_rows():
+        marks = []
+        if key in SKIP:
+            marks.append(pytest.mark.skip(reason=SKIP[key]))
+        if key in SUBSET:
+            marks.append(pytest.mark.slow)
+        yield pytest.param(key, id=f"{key[0]}-{key[1]}", marks=marks)
+
+
+# ------------------------------------------------------------------------- registry
+
+
+def test_solver_table_lists_exactly_the_installed_solvers():
+    rows = solver_table()
+    listed = {(r["backend"], r["solver"]) for r in rows}
+    expected = {(b, s) for b in ("direct", "qpsolvers", "cvxpy") for s in available_solvers(b)}
+    assert listed == expected
+    assert len(rows) == len(listed)
+    for r in rows:
+        assert r["solver"] == r["solver"].lower()
+        assert r["form"] in ("sparse", "condensed", "cvxpy")
+        assert r["description"]
+    # The packaged dependencies (pyproject) are all reported on the direct backend.
+    assert {"daqp", "osqp", "piqp"} <= set(available_solvers("direct"))
+
+
+def test_every_installed_solver_has_a_stated_tolerance():
+    missing = [k for k in installed_rows() if k not in SOLVERS and k not in SKIP]
+    assert not missing, f"state a tolerance for {missing} in SOLVERS"
+
+
+def test_unit_forms_match_the_table():
+    st = RECORDED[0][1]
+    for r in solver_table():
+        unit = make_solver(r["backend"], r["solver"], st)
+        assert unit.form == r["form"]
+        assert unit.name == r["solver"]
+        assert unit.backend == r["backend"]
+
+
+def test_unknown_solver_error_lists_the_available_ones():
+    st = RECORDED[0][1]
+    with pytest.raises(UnknownSolverError) as info:
+        make_solver("direct", "nonexistent", st)
+    message = str(info.value)
+    assert "nonexistent" in message
+    for name in available_solvers("direct"):
+        assert name in message
+    with pytest.raises(UnknownSolverError, match="backend"):
+        available_solvers("fortran")
+    assert issubclass(UnknownSolverError, ValueError)
+
+
+def test_auto_picks_the_dense_form_only_for_small_problems():
+    small = QPStructure(
+        horizon=5,
+        nx=4,
+        nu=2,
+        slots=1,
+        neighbours=0,
+        weights=CostWeights(),
+        input_bound=np.ones(2),
+        regularisation=np.zeros(4),
+    )
+    large = QPStructure(**{**small.__dict__, "horizon": AUTO_DENSE_LIMIT})
+    assert small.n_inputs + small.slots <= AUTO_DENSE_LIMIT < large.n_inputs + large.slots
+    assert resolve_solver("direct", "auto", small) == "daqp"
+    assert resolve_solver("direct", "auto", large) == "piqp"
+    assert make_solver("direct", "auto", small).form == "condensed"
+    assert make_solver("direct", "auto", large).form == "sparse"
+    assert resolve_solver("cvxpy", "auto", small) == "clarabel"
+    assert resolve_solver("direct", "osqp", small) == "osqp"
+
+
+# ------------------------------------------------------------- same first input
+
+
+@pytest.mark.parametrize("key", list(solver_params()))
+def test_solver_gives_the_reference_first_input_on_recorded_qps(key, reference):
+    atol, failures_allowed, _why = SOLVERS[key]
+    units: dict[QPStructure, QPSolver] = {}
+    failures, errors = [], {}
+    for k, (meta, st, stage) in enumerate(RECORDED):
+        if key in SUBSET and not any(tag in meta["reason"] for tag in SUBSET_STAGES):
+            continue
+        if st not in units:
+            units[st] = make_solver(*key, st)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # cvxpy warns on inaccurate answers
+            sol = units[st].solve(stage.copy())
+        if not sol.found:
+            failures.append((k, sol.status))
+            assert sol.U is None
+            continue
+        assert sol.status == "solved"
+        assert sol.U.shape == (st.horizon, st.nu)
+        assert sol.X.shape == (st.horizon + 1, st.nx)
+        assert np.all(np.abs(sol.U) <= st.input_bound + 1e-6)
+        errors[k] = float(np.max(np.abs(sol.U[0] - reference[k])))
+    assert len(failures) <= failures_allowed, failures
+    worst = max(errors.values())
+    assert worst <= atol, {k: f"{e:.1e}" for k, e in errors.items() if e > atol}
+
+
+@pytest.mark.parametrize("name", available_solvers("direct"))
+def test_direct_solution_satisfies_dynamics_and_reports_its_objective(name):
+    _meta, st, stage = next(r for r in RECORDED if "most slack" in r[0]["reason"])
+    unit = make_solver("direct", name, st)
+    sol = unit.solve(stage)
+    if not sol.found:
+        pytest.skip(f"{name} reported {sol.status} (allowed: see SOLVERS)")
+    X, U = sol.X, sol.U
+    assert np.array_equal(X[0], stage.x0)
+    pred = np.einsum("kij,kj->ki", stage.A, X[:-1]) + np.einsum("kij,kj->ki", stage.B, U)
+    assert np.allclose(X[1:], pred + stage.c, atol=1e-5)
+    qp = unit.last_qp
+    z = (
+        np.concatenate([X[1:].reshape(-1), U.reshape(-1), sol.s])
+        if qp.form == "sparse"
+        else np.concatenate([U.reshape(-1), sol.s])
+    )
+    assert sol.objective == pytest.approx(qp.objective(z), rel=1e-9)
+    assert np.all(sol.s >= -1e-9)
+    assert sol.solve_time >= 0
+    assert sol.assemble_time >= 0
+
+
+@pytest.mark.parametrize("name", available_solvers("direct"))
+def test_workspace_update_matches_a_fresh_set_up(name):
+    """Units keep their workspace between steps; the second QP must not see the first."""
+    same = [r for r in RECORDED if r[0]["scenario"] == "paper_obstacles"]
+    (_, st, first), (_, _, second) = same[3], same[1]
+    warm = make_solver("direct", name, st)
+    cold = make_solver("direct", name, st)
+    warm.solve(first)
+    a = warm.solve(second)
+    b = cold.solve(second)
+    if not (a.found and b.found):
+        pytest.skip(f"{name} reported {a.status} / {b.status} (allowed: see SOLVERS)")
+    atol = SOLVERS[("direct", name)][0]
+    assert np.allclose(a.U[0], b.U[0], atol=atol)
+
+
+# ------------------------------------------------------------ failures reported
+
+
+class _Scripted(QPSolver):
+    """A unit whose solver call is scripted by the test."""
+
+    backend, name, form, module = "direct", "scripted", "condensed", "numpy"
+
+    def __init__(self, structure, behaviour, time_limit=None):
+        super().__init__(structure, time_limit)
+        self.behaviour = behaviour
+
+    def _solve_qp(self, qp):
+        return self.behaviour(qp)
+
+
+def _raise(qp):
+    raise RuntimeError("binding exploded\nsecond line")
+
+
+def _nan(qp):
+    return np.full(qp.n, np.nan), "solved", 3
+
+
+def _infeasible(qp):
+    z = np.zeros(qp.n)
+    z[qp.layout["u"]] = 10.0 * np.max(qp.ub[qp.layout["u"]])
+    return z, "solved", 3
+
+
+def _none(qp):
+    return None, "solved", 1
+
+
+def _max_iter(qp):
+    return None, "max_iter", 100
+
+
+def _wrong_shape(qp):
+    return np.zeros(qp.n + 1), "solved", 1
+
+
+@pytest.mark.parametrize(
+    ("behaviour", "status"),
+    [
+        (_raise, "error: RuntimeError: binding exploded"),
+        (_nan, "non_finite_output"),
+        (_infeasible, "infeasible_point"),
+        (_none, "no_solution"),
+        (_max_iter, "max_iter"),
+        (_wrong_shape, "non_finite_output"),
+    ],
+    ids=["raises", "nan", "infeasible", "none", "max_iter", "wrong_shape"],
+)
+def test_a_failing_solver_is_reported_not_raised(behaviour, status):
+    _, st, stage = RECORDED[0]
+    sol = _Scripted(st, behaviour).solve(stage)
+    assert isinstance(sol, QPSolution)
+    assert not sol.found
+    assert sol.status == status
+    assert "\n" not in sol.status
+    assert sol.U is None
+    assert sol.X is None
+    assert math.isnan(sol.objective)
+
+
+def test_a_point_is_accepted_within_the_feasibility_tolerance_only():
+    _, st, stage = RECORDED[6]
+    exact = make_solver("direct", "daqp", st).solve(stage)
+    z_exact = np.concatenate([exact.U.reshape(-1), exact.s])
+
+    # An input component the optimum saturates (the first step of a run saturates).
+    u = z_exact[: st.n_inputs]
+    i = int(np.argmax(np.abs(u) / np.tile(st.input_bound, st.horizon)))
+    assert abs(u[i]) == pytest.approx(np.tile(st.input_bound, st.horizon)[i])
+
+    def outside(factor):
+        def behaviour(qp):
+            z = z_exact.copy()
+            z[i] += np.sign(z[i]) * factor * FEASIBILITY_TOL  # just beyond its bound
+            return z, "solved", 1
+
+        return behaviour
+
+    assert _Scripted(st, outside(0.1)).solve(stage).found
+    assert _Scripted(st, outside(10.0)).solve(stage).status == "infeasible_point"
+
+
+@pytest.mark.parametrize("key", [("direct", "daqp"), ("direct", "piqp"), ("cvxpy", "clarabel")])
+def test_non_finite_stage_data_is_refused_before_the_solve(key):
+    _, st, stage = RECORDED[1]
+    bad = stage.copy()
+    bad.G[0, 0, 0] = np.nan
+    unit = make_solver(*key, st)
+    sol = unit.solve(bad)
+    assert not sol.found
+    assert sol.status == "non_finite_input"
+    # The unit is still usable afterwards.
+    assert unit.solve(stage).found
+
+
+@pytest.mark.parametrize("name", ["piqp", "daqp"])
+def test_time_limit_exceeded_is_a_failure(name):
+    _, st, stage = RECORDED[9]
+    sol = make_solver("direct", name, st, time_limit=1e-9).solve(stage)
+    assert not sol.found
+    assert sol.status == "time_limit"

@@ -1,0 +1,246 @@
+"""Metrics of a run on hand-made logs whose distances and collisions are known exactly.
+
+Oracles: closed-form distances of straight-line motions (the minimum falls on a sample
+instant by construction), and a brute-force double loop over samples, robots and
+obstacles on a random log.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from vompc_edu.metrics import compute_metrics
+from vompc_edu.sim import SAMPLES_PER_PERIOD, SimLog
+
+S = SAMPLES_PER_PERIOD
+DT = 1.0
+K = 4
+"""Hand-made logs: `K` periods of `DT` [s], `S` position samples per period."""
+
+
+def make_log(robot_path, obstacles, *, radii, slots=None, offsets=None, neighbours=None):
+    """A `SimLog` from exact motions.
+
+    `robot_path(t) -> (n, 2)` positions; `obstacles` a list of `(p0, v, r)` moving at constant
+    velocity; `slots(t) -> (n, 2)` formation slots (default: the positions themselves).
+    """
+    n = len(radii)
+    times = np.arange(K + 1) * DT
+    sample_times = np.arange(K * S + 1) * DT / S
+    slots = slots or robot_path
+    meta = {
+        "scenario": "hand-made",
+        "controller": "test",
+        "radii": list(radii),
+        "safety_radii": [2 * r for r in radii],
+        "input_bound": [1.0, 1.0],
+        "dt": DT,
+        "samples_per_period": S,
+        "neighbours": neighbours or [[] for _ in range(n)],
+        "offsets": offsets or [[0.0, 0.0]] * n,
+        "robots": [f"r{i}" for i in range(n)],
+    }
+    log = SimLog(meta=meta)
+    r = log.records
+    for t in times:
+        p = robot_path(t)
+        r["times"].append(float(t))
+        r["states"].append(np.concatenate([p, np.zeros((n, 2))], axis=1))
+        r["leader"].append(np.zeros(2))
+        r["slots"].append(slots(t))
+        r["obstacle_positions"].append(
+            np.array([p0 + np.asarray(v) * t for p0, v, _ in obstacles]).reshape(-1, 2)
+        )
+        r["obstacle_velocities"].append(np.array([v for _, v, _ in obstacles]).reshape(-1, 2))
+        r["obstacle_radii"].append(np.array([rad for _, _, rad in obstacles], dtype=float))
+    rng = np.random.default_rng(0)
+    for k in range(K):
+        r["inputs"].append(rng.uniform(-0.7, 0.7, (n, 2)))
+        r["predictions"].append(np.zeros((n, 3, 4)))
+        r["halfplane_normals"].append(np.zeros((n, 2, 0, 2)))
+        r["halfplane_offsets"].append(np.zeros((n, 2, 0)))
+        r["status"].append(["solved"] * n)
+        r["fallback"].append(["none"] * n)
+        r["solver"].append(["daqp"] * n)
+        r["solve_time"].append([1e-3 * (k + 1)] * n)
+        r["build_time"].append([2e-4] * n)
+        r["slack"].append([0.0] * n)
+        r["objective"].append([1.0] * n)
+        r["iterations"].append([1] * n)
+    r["sample_times"].extend(sample_times.tolist())
+    r["sample_positions"].extend(robot_path(t) for t in sample_times)
+    return log
+
+
+def three_robots(t):
+    """Robot 0 along y = 0, robot 1 along y = 5, robot 2 towards robot 0 along y = 0.25."""
+    return np.array([[t, 0.0], [t, 5.0], [4.0 - t, 0.25]])
+
+
+OBSTACLES = [(np.array([4.0, -0.4]), [-1.0, 0.0], 0.3), (np.array([10.0, 10.0]), [0.0, 0.0], 0.5)]
+RADII = [0.15, 0.15, 0.15]
+
+
+@pytest.fixture
+def known():
+    log = make_log(
+        three_robots,
+        OBSTACLES,
+        radii=RADII,
+        slots=lambda t: three_robots(t) + np.array([[0.3, 0.4], [0.0, 0.0], [0.1 * t, 0.0]]),
+        offsets=[[0.0, 0.0], [0.0, 4.0], [0.0, 0.0]],
+        neighbours=[[1], [0], []],
+    )
+    return log, compute_metrics(log)
+
+
+def test_distances_and_collisions_of_known_motions(known):
+    _, m = known
+    # Closed forms: every minimum falls on t = 2 s or an end of the run (sample instants).
+    expected_obs = np.array(
+        [
+            [0.4, math.hypot(6.0, 10.0)],  # robot 0 meets obstacle 0 at t = 2 s
+            [5.4, math.hypot(6.0, 5.0)],
+            [0.65, math.hypot(6.0, 9.75)],  # robot 2 keeps 0.65 m from obstacle 0
+        ]
+    )
+    assert np.allclose(m.min_obstacle_distance, expected_obs, atol=1e-12)
+    sums = np.array(RADII)[:, None] + np.array([0.3, 0.5])[None, :]
+    assert np.allclose(m.min_obstacle_clearance, expected_obs - sums, atol=1e-12)
+    assert m.min_robot_distance == pytest.approx(0.25)  # robots 0 and 2 at t = 2 s
+    assert m.min_robot_clearance == pytest.approx(0.25 - 0.3)
+    assert m.obstacle_collisions == 1  # robot 0 with obstacle 0 (0.4 < 0.45)
+    assert m.robot_collisions == 1  # robots 0 and 2 (0.25 < 0.3)
+    assert m.collisions == 2
+    # Only the sample at t = 2 s is inside either contact distance (neighbours are 0.2 s
+    # away, where the distances are sqrt(0.4^2 + 0.16) > 0.45 and sqrt(0.4^2 + 0.0625) > 0.3).
+    assert m.collision_samples == 1
+    assert m.obstacle_distance.shape == (K * S + 1, 3, 2)
+    assert m.robot_distance.shape == (K * S + 1, 3, 3)
+    assert np.all(np.isinf(m.robot_distance[:, [0, 1, 2], [0, 1, 2]]))
+
+
+def test_tracking_and_formation_errors_of_known_motions(known):
+    _, m = known
+    t = np.arange(K + 1) * DT
+    assert np.allclose(m.tracking_error[:, 0], 0.5)  # |(0.3, 0.4)|
+    assert np.allclose(m.tracking_error[:, 1], 0.0)
+    assert np.allclose(m.tracking_error[:, 2], 0.1 * t)
+    assert np.allclose(m.final_tracking_error, [0.5, 0.0, 0.4])
+    assert np.allclose(m.mean_tracking_error, [0.5, 0.0, 0.2])
+    # p0 - p1 - (d0 - d1) = (0, -5) - (0, -4): one metre for both neighbours, none for 2.
+    assert np.allclose(m.formation_error[:, :2], 1.0)
+    assert np.allclose(m.formation_error[:, 2], 0.0)
+    assert np.allclose(m.final_formation_error, [1.0, 1.0, 0.0])
+
+
+def test_inputs_slack_statuses_and_times(known):
+    log, m = known
+    a = log.arrays()
+    assert m.max_abs_input == pytest.approx(float(np.max(np.abs(a["inputs"]))))
+    assert m.input_bound == 1.0
+    assert m.slack_total == 0.0
+    assert m.steps_with_slack == 0
+    assert m.status_counts == {"solved": K * 3}
+    assert m.fallback_counts == {"none": K * 3, "backend": 0, "shifted_plan": 0, "brake": 0}
+    assert m.fallbacks == 0
+    assert m.solve_time_median == pytest.approx(np.median(1e-3 * np.arange(1, K + 1)))
+    assert m.solve_time_max == pytest.approx(1e-3 * K)
+    assert m.build_time_median == pytest.approx(2e-4)
+    assert m.duration == pytest.approx(K * DT)
+
+
+def test_fallbacks_and_slack_are_counted_by_kind(known):
+    log, _ = known
+    r = log.records
+    r["fallback"][1] = ["backend", "brake", "none"]
+    r["fallback"][3] = ["shifted_plan", "brake", "none"]
+    r["status"][1] = ["max_iter", "infeasible", "solved"]
+    r["slack"][2] = [0.0, 0.25, 0.5]
+    log._cache = None
+    m = compute_metrics(log)
+    assert m.fallback_counts == {"none": 8, "backend": 1, "shifted_plan": 1, "brake": 2}
+    assert m.fallbacks == 4
+    assert m.status_counts == {"solved": 10, "max_iter": 1, "infeasible": 1}
+    assert m.slack_total == pytest.approx(0.75)
+    assert m.slack_max == pytest.approx(0.5)
+    assert m.steps_with_slack == 1
+
+
+def test_an_obstacle_absent_at_first_counts_only_once_present():
+    """Obstacles added mid-run are NaN rows before; they are neither near nor hit then."""
+    log = make_log(lambda t: np.array([[t, 0.0]]), [], radii=[0.15])
+    r = log.records
+    # A still obstacle on the robot's path at x = 1 m, added at step 2 (t = 2 s).
+    for k in range(K + 1):
+        present = k >= 2
+        r["obstacle_positions"][k] = np.array([[1.0, 0.0] if present else [np.nan, np.nan]])
+        r["obstacle_velocities"][k] = np.array([[0.0, 0.0] if present else [np.nan, np.nan]])
+        r["obstacle_radii"][k] = np.array([0.3 if present else np.nan])
+    log._cache = None
+    m = compute_metrics(log)
+    # The robot passed x = 1 m at t = 1 s, when the obstacle was absent. Samples of period
+    # k (times in (t_k, t_k+1]) use the obstacles recorded at step k, so the first sample
+    # that sees the obstacle is t = 2.2 s, at x = 2.2 m: 1.2 m away.
+    assert m.min_obstacle_distance[0, 0] == pytest.approx(1.2)
+    assert m.obstacle_collisions == 0
+    assert np.all(np.isinf(m.obstacle_distance[: 2 * S + 1, 0, 0]))
+    assert np.all(np.isfinite(m.obstacle_distance[2 * S + 1 :, 0, 0]))
+
+
+def test_metrics_match_brute_force_on_a_random_log():
+    rng = np.random.default_rng(5)
+    n, n_obs = 4, 3
+    v_rob = rng.normal(scale=0.4, size=(n, 2))
+    p_rob = rng.uniform(-1.0, 1.0, (n, 2))
+    obstacles = [(rng.uniform(-1, 1, 2), rng.normal(scale=0.4, size=2), 0.2) for _ in range(n_obs)]
+    radii = list(rng.uniform(0.1, 0.3, n))
+    log = make_log(lambda t: p_rob + t * v_rob, obstacles, radii=radii)
+    m = compute_metrics(log)
+    ts = np.arange(K * S + 1) * DT / S
+    min_obs = np.full((n, n_obs), np.inf)
+    hit_obs = np.zeros((n, n_obs), dtype=bool)
+    min_rob, hit_rob, hit_samples = np.inf, set(), 0
+    for t in ts:
+        any_hit = False
+        for i in range(n):
+            pi = p_rob[i] + t * v_rob[i]
+            for j, (p0, v, rad) in enumerate(obstacles):
+                d = float(np.hypot(*(pi - (p0 + t * np.asarray(v)))))
+                min_obs[i, j] = min(min_obs[i, j], d)
+                if d < radii[i] + rad:
+                    hit_obs[i, j] = any_hit = True
+            for k in range(i + 1, n):
+                d = float(np.hypot(*(pi - (p_rob[k] + t * v_rob[k]))))
+                min_rob = min(min_rob, d)
+                if d < radii[i] + radii[k]:
+                    hit_rob.add((i, k))
+                    any_hit = True
+        hit_samples += any_hit
+    assert np.allclose(m.min_obstacle_distance, min_obs, atol=1e-12)
+    assert m.min_robot_distance == pytest.approx(min_rob, abs=1e-12)
+    assert m.obstacle_collisions == int(hit_obs.sum())
+    assert m.robot_collisions == len(hit_rob)
+    assert m.collision_samples == hit_samples
+    assert m.obstacle_collisions + m.robot_collisions > 0  # the draw is not trivial
+
+
+def test_to_dict_is_strict_json_and_summary_rows_are_strings(known):
+    _, m = known
+    data = m.to_dict()
+    text = json.dumps(data, allow_nan=False)
+    back = json.loads(text)
+    assert back["collisions"] == 2
+    assert back["min_obstacle_clearance"] == pytest.approx(0.4 - 0.45)
+    rows = m.summary_rows()
+    assert all(isinstance(k, str) and isinstance(v, str) for k, v in rows)
+    single = compute_metrics(make_log(lambda t: np.array([[t, 0.0]]), [], radii=[0.15]))
+    data = single.to_dict()
+    json.dumps(data, allow_nan=False)
+    assert data["min_robot_distance"] is None  # inf for one robot
+    assert data["min_obstacle_clearance"] is None  # no obstacles
+    assert single.collisions == 0

@@ -18,7 +18,6 @@ import pytest
 import qpsolvers
 
 from vompc_edu.backends import (
-    AUTO_DENSE_LIMIT,
     FEASIBILITY_TOL,
     QPSolution,
     QPSolver,
@@ -51,6 +50,7 @@ RECORDED = load_recorded()
 
 SOLVERS: dict[tuple[str, str], tuple[float, int, str]] = {
     # (backend, solver): (atol of the first input [N], reported failures allowed, why)
+    ("direct", "auto"): (1e-5, 0, "DAQP, or PIQP when many slacks are active (as those)"),
     ("direct", "daqp"): (1e-7, 0, "dual active set: exact up to rounding (measured 4e-9)"),
     ("direct", "piqp"): (1e-5, 0, "interior point at eps_abs 1e-8, eps_rel 1e-9 (1.3e-6)"),
     ("direct", "osqp"): (
@@ -193,7 +193,7 @@ def test_unknown_solver_error_lists_the_available_ones():
     assert issubclass(UnknownSolverError, ValueError)
 
 
-def test_auto_picks_the_dense_form_only_for_small_problems():
+def test_auto_resolves_per_backend():
     small = QPStructure(
         horizon=5,
         nx=4,
@@ -204,14 +204,64 @@ def test_auto_picks_the_dense_form_only_for_small_problems():
         input_bound=np.ones(2),
         regularisation=np.zeros(4),
     )
-    large = QPStructure(**{**small.__dict__, "horizon": AUTO_DENSE_LIMIT})
-    assert small.n_inputs + small.slots <= AUTO_DENSE_LIMIT < large.n_inputs + large.slots
-    assert resolve_solver("direct", "auto", small) == "daqp"
-    assert resolve_solver("direct", "auto", large) == "piqp"
-    assert make_solver("direct", "auto", small).form == "condensed"
-    assert make_solver("direct", "auto", large).form == "sparse"
+    assert resolve_solver("direct", "auto", small) == "auto"
+    assert resolve_solver("qpsolvers", "auto", small) == "piqp"
     assert resolve_solver("cvxpy", "auto", small) == "clarabel"
     assert resolve_solver("direct", "osqp", small) == "osqp"
+
+
+def _auto_stage(st: QPStructure, rng, infeasible_rows: bool) -> StageData:
+    N, nx, nu, M = st.horizon, st.nx, st.nu, st.slots
+    A = np.tile(np.eye(nx), (N, 1, 1))
+    A[:, :2, 2:] = 0.5 * np.eye(2)
+    B = np.zeros((N, nx, nu))
+    B[:, 2:, :] = 0.5 * np.eye(2)
+    C = np.zeros((N, 4, nx))
+    C[:, :, :] = np.eye(4)[None]
+    G = np.zeros((N, M, nx))
+    G[:, :, 2:] = rng.normal(size=(N, M, 2))
+    # rows far from binding, or rows no bounded velocity can meet (|v| <= N * 0.5 * bound)
+    h = np.full((N, M), -50.0) if infeasible_rows else np.full((N, M), 50.0)
+    return StageData(
+        rng.normal(size=nx),
+        A,
+        B,
+        np.zeros((N, nx)),
+        C,
+        np.zeros((N, 4)),
+        rng.normal(size=(N, 4)),
+        np.zeros((N, 0, 2)),
+        G,
+        h,
+    )
+
+
+def test_auto_uses_daqp_with_few_slacks_and_hands_over_to_piqp_with_many():
+    st = QPStructure(
+        horizon=10,
+        nx=4,
+        nu=2,
+        slots=3,
+        neighbours=0,
+        weights=CostWeights(),
+        input_bound=np.ones(2),
+        regularisation=np.zeros(4),
+        slack_per_row=True,
+    )
+    rng = np.random.default_rng(3)
+    for infeasible_rows, expected in ((False, "daqp"), (True, "piqp")):
+        stage = _auto_stage(st, rng, infeasible_rows)
+        sol = make_solver("direct", "auto", st).solve(stage)
+        ref = qpsolvers.solve_problem(
+            SparseAssembler(st).assemble(stage).to_qpsolvers(), solver="clarabel"
+        )
+        assert sol.found and sol.solver == expected
+        nX = st.n_states
+        np.testing.assert_allclose(sol.U.reshape(-1), ref.x[nX : nX + st.n_inputs], atol=1e-5)
+        if infeasible_rows:
+            assert np.all(sol.s > 1.0)  # every row needs slack: more than DAQP keeps
+        else:
+            assert np.all(sol.s == 0.0)
 
 
 # ------------------------------------------------------------- same first input

@@ -178,6 +178,7 @@ _DAQP_STATUS = {
     -4: "max_iter",
     -5: "nonconvex",
     -6: "overdetermined_initial_set",
+    -7: "time_limit",
 }
 
 
@@ -360,8 +361,10 @@ class OsqpDirect(QPSolver):
             self._solver.update(Px=Px, q=qp.q, Ax=Ax, l=lo, u=u)
         res = self._solver.solve(raise_error=False)
         status = str(res.info.status).lower()
-        if res.info.status_val in (1, 2):  # solved, solved inaccurate
+        if res.info.status_val == 1:
             return res.x, "solved", int(res.info.iter)
+        if res.info.status_val == 2:  # "solved inaccurate": measured up to 2.5e-3 N off
+            return None, "inaccurate", int(res.info.iter)
         if "time" in status:
             return None, "time_limit", int(res.info.iter)
         if "infeasible" in status:
@@ -519,7 +522,7 @@ class CvxpyUnit(QPSolver):
         timing = {"assemble_time": t1 - t0, "solve_time": t2 - t1}
         if self.time_limit is not None and t2 - t1 > self.time_limit:
             return self._result("time_limit", **timing)
-        if problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
+        if problem.status != cp.OPTIMAL:  # OPTIMAL_INACCURATE was seen 5.7e-2 N off
             return self._result(str(problem.status).replace(" ", "_"), **timing)
         X, U, s = self.formulation.unpack()
         if not (np.all(np.isfinite(X)) and np.all(np.isfinite(U)) and np.all(np.isfinite(s))):

@@ -151,7 +151,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _cmd_run(args) -> int:
-    from vompc_edu.backends import resolve_solver
+    from vompc_edu.backends import UnknownSolverError, available_solvers
     from vompc_edu.metrics import compute_metrics
     from vompc_edu.scenario import load_scenario
     from vompc_edu.sim import Simulation
@@ -165,9 +165,16 @@ def _cmd_run(args) -> int:
         changes["backend"] = args.backend
     if changes:
         settings = settings.with_changes(**changes)
-    sim = Simulation(scenario, args.controller, settings)
     if args.controller != "orca":
-        resolve_solver(settings.backend, settings.solver, sim.controllers[0].structure)
+        names = available_solvers(settings.backend)
+        if settings.solver != "auto" and settings.solver not in names:
+            origin = "--solver" if args.solver is not None else f"{scenario.source}: mpc.solver"
+            shown = ", ".join(names) or "none"
+            raise UnknownSolverError(
+                f"{origin}: unknown or missing solver {settings.solver!r} for backend "
+                f"{settings.backend!r} (available: {shown})"
+            )
+    sim = Simulation(scenario, args.controller, settings)
     log = sim.run(args.duration, progress=not args.no_progress)
     metrics = compute_metrics(log)
     rows = metrics.summary_rows()

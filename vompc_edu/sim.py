@@ -33,13 +33,20 @@ SAMPLES_PER_PERIOD = 5
 
 
 def _pad(arrays: list[np.ndarray], fill=np.nan) -> np.ndarray:
-    """Stack arrays whose first axis may differ in length, padding with `fill`."""
+    """Stack arrays of the same rank whose axes may differ in length, padding with `fill`.
+
+    The log's ragged records come from edits during a run: obstacles added (more half-plane
+    slots, more obstacle rows) or a new horizon (longer predictions).
+    """
     if not arrays:
         return np.zeros((0,))
-    n = max(a.shape[0] for a in arrays)
-    out = np.full((len(arrays), n, *arrays[0].shape[1:]), fill, dtype=float)
+    arrays = [np.asarray(a, dtype=float) for a in arrays]
+    shape = np.max([a.shape for a in arrays], axis=0)
+    if all(a.shape == tuple(shape) for a in arrays):
+        return np.stack(arrays)
+    out = np.full((len(arrays), *shape), fill, dtype=float)
     for i, a in enumerate(arrays):
-        out[i, : a.shape[0]] = a
+        out[(i, *(slice(0, n) for n in a.shape))] = a
     return out
 
 
@@ -112,13 +119,9 @@ class SimLog:
         """Record the controllers' results of one step."""
         r = self.records
         r["inputs"].append(np.stack([res.input for res in results]))
-        r["predictions"].append(np.stack([res.states for res in results]))
-        r["halfplane_normals"].append(
-            np.stack([np.swapaxes(res.halfplanes.normals, 0, 1) for res in results], axis=1)
-        )
-        r["halfplane_offsets"].append(
-            np.stack([res.halfplanes.offsets.T for res in results], axis=1)
-        )
+        r["predictions"].append(_pad([res.states for res in results]))
+        r["halfplane_normals"].append(_pad([res.halfplanes.normals for res in results]))
+        r["halfplane_offsets"].append(_pad([res.halfplanes.offsets for res in results]))
         r["status"].append([res.status for res in results])
         r["fallback"].append([res.fallback for res in results])
         r["solver"].append([res.solver for res in results])
@@ -160,13 +163,8 @@ class SimLog:
         out["sample_positions"] = np.asarray(r["sample_positions"], dtype=float)
         for key in ("obstacle_positions", "obstacle_velocities", "obstacle_radii"):
             out[key] = _pad(r[key])
-        out["predictions"] = np.asarray(r["predictions"], dtype=float)
-        # Half-plane slots may differ between steps (obstacles added in the viewer):
-        # move the slot axis first, pad, move it back.
-        normals = [np.moveaxis(a, 2, 0) for a in r["halfplane_normals"]]
-        offsets = [np.moveaxis(a, 2, 0) for a in r["halfplane_offsets"]]
-        out["halfplane_normals"] = np.moveaxis(_pad(normals), 1, 3) if normals else np.zeros(0)
-        out["halfplane_offsets"] = np.moveaxis(_pad(offsets), 1, 3) if offsets else np.zeros(0)
+        for key in ("predictions", "halfplane_normals", "halfplane_offsets"):
+            out[key] = _pad(r[key])
         for key in ("status", "fallback", "solver"):
             out[key] = np.asarray(r[key], dtype=str)
         self._cache = out

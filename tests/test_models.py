@@ -100,8 +100,8 @@ def test_discrete_jacobians_match_central_differences(model, dt, substeps):
     np.testing.assert_allclose(b, b_fd, rtol=0, atol=1e-7)
 
 
-def test_step_matches_scipy_integration_of_readable_dynamics(model):
-    """The fast feature-based RK4 integrates the same ``f`` as the readable eq. (3).
+def test_step_matches_scipy_integration_of_f(model):
+    """The compiled RK4 kernel converges to the exact flow of ``f``.
 
     Many sub-steps: velocity components that change sign cross the kink of ``|u| u``,
     where RK4 drops to third order.
@@ -181,6 +181,56 @@ def test_coriolis_matrix_is_skew_symmetric_so_it_does_no_work():
     rate = np.sum(nu * (model.mass_matrix() @ model.f(x, tau)[:, 3:, None])[..., 0], axis=-1)
     dnu = (model.damping_matrix(nu) @ nu[..., None])[..., 0]
     np.testing.assert_allclose(rate, np.sum(nu * (tau - dnu), axis=-1), rtol=1e-12, atol=1e-12)
+
+
+def test_asr_f_equals_the_matrix_form_of_eq3():
+    """The compiled ``f`` against ``J(psi) nu`` and ``M^-1 (tau - C nu - D nu)`` in numpy."""
+    for model in (ASRModel(), ASRModel(LOPSIDED)):
+        rng = np.random.default_rng(16)
+        x = random_states(model, rng, 30)
+        x[:3, 3:5] = 0.0  # at rest horizontally: |nu_h| = 0
+        tau = random_inputs(model, rng, 30)
+        psi, nu = x[:, 2], x[:, 3:]
+        c, s = np.cos(psi), np.sin(psi)
+        rot = np.zeros((30, 3, 3))
+        rot[:, 0, 0], rot[:, 0, 1], rot[:, 1, 0], rot[:, 1, 1] = c, -s, s, c
+        rot[:, 2, 2] = 1.0
+        forces = (
+            tau - ((model.coriolis_matrix(nu) + model.damping_matrix(nu)) @ nu[..., None])[..., 0]
+        )
+        expected = np.concatenate(
+            ((rot @ nu[..., None])[..., 0], np.linalg.solve(model.mass_matrix(), forces.T).T),
+            axis=1,
+        )
+        np.testing.assert_allclose(model.f(x, tau), expected, rtol=1e-13, atol=1e-14)
+
+
+def test_asr_jacobians_at_rest_are_the_finite_limits():
+    """``u^2 / |nu_h|`` and ``u v / |nu_h|`` vanish at rest and stay bounded near it."""
+    model = ASRModel(LOPSIDED)
+    tau = np.array([1.0, -2.0, 0.5])
+    for speed in (0.0, 1e-310, 1e-160):  # rest, subnormal, squares underflow
+        x = np.array([0.0, 0.0, 0.3, speed, -speed, 0.0])
+        a, _ = model.jacobians(x, tau)
+        assert np.all(np.isfinite(a))
+        m11, m22 = model.m11, model.m22
+        p = model.params
+        np.testing.assert_allclose(a[3, 3], -p.linear_damping_surge / m11, rtol=1e-12)
+        np.testing.assert_allclose(a[4, 4], -p.linear_damping_sway / m22, rtol=1e-12)
+        np.testing.assert_allclose(a[3, 4], 0.0, atol=1e-150)
+        np.testing.assert_allclose(a[4, 3], 0.0, atol=1e-150)
+        _, a_d, b_d = model.step_with_jacobians(x, tau, 0.5)
+        assert np.all(np.isfinite(a_d))
+        assert np.all(np.isfinite(b_d))
+
+
+def test_world_velocity_is_the_position_rate_whatever_the_input(model):
+    rng = np.random.default_rng(17)
+    x = random_states(model, rng, 12)
+    u = random_inputs(model, rng, 12)
+    np.testing.assert_array_equal(model.world_velocity(x), model.f(x, u)[:, :2])
+    a, _ = model.jacobians(x, u)
+    np.testing.assert_array_equal(model.world_velocity_jacobian(x), a[:, :2, :])
 
 
 # ----------------------------------------------------------------------------- linearize
@@ -289,6 +339,147 @@ def test_batched_calls_equal_per_sample_calls(model):
     traj = model.rollout(x[0], us, dt)
     for j in range(3):
         np.testing.assert_allclose(traj[:, j], model.rollout(x[0, j], us[:, j], dt), atol=1e-14)
+
+
+def _all_outputs(model, x, u, dt=0.4):
+    """Every batched public function of ``(x, u)``, by name."""
+    return {
+        "step": model.step(x, u, dt),
+        "swj": model.step_with_jacobians(x, u, dt),
+        "lin": model.linearize(x, u, dt),
+        "f": model.f(x, u),
+        "jac": model.jacobians(x, u),
+        "wv": model.world_velocity(x),
+        "wvj": model.world_velocity_jacobian(x),
+    }
+
+
+def _assert_outputs_equal(got, expected):
+    assert got.keys() == expected.keys()
+    for key, value in expected.items():
+        values = value if isinstance(value, tuple) else (value,)
+        gots = got[key] if isinstance(got[key], tuple) else (got[key],)
+        for g, e in zip(gots, values, strict=True):
+            assert g.shape == e.shape, key
+            np.testing.assert_array_equal(g, e, err_msg=key)
+
+
+def test_batch_of_one_equals_the_single_state(model):
+    rng = np.random.default_rng(18)
+    x = random_states(model, rng, 1)
+    u = random_inputs(model, rng, 1)
+    batched = _all_outputs(model, x, u)
+    single = _all_outputs(model, x[0], u[0])
+    for key, value in single.items():
+        values = value if isinstance(value, tuple) else (value,)
+        gots = batched[key] if isinstance(batched[key], tuple) else (batched[key],)
+        for g, s in zip(gots, values, strict=True):
+            assert g.shape == (1, *s.shape), key
+            np.testing.assert_array_equal(g[0], s, err_msg=key)
+    traj = model.rollout(x, u[None], 0.4)
+    assert traj.shape == (2, 1, model.nx)
+    np.testing.assert_array_equal(traj[:, 0], model.rollout(x[0], u, 0.4))
+
+
+def test_empty_batch_gives_empty_results_of_the_right_shapes(model):
+    nx, nu = model.nx, model.nu
+    for batch in ((0,), (2, 0)):
+        x, u = np.zeros((*batch, nx)), np.zeros((*batch, nu))
+        out = _all_outputs(model, x, u)
+        assert out["step"].shape == (*batch, nx)
+        assert [a.shape for a in out["swj"]] == [(*batch, nx), (*batch, nx, nx), (*batch, nx, nu)]
+        assert [a.shape for a in out["lin"]] == [(*batch, nx, nx), (*batch, nx, nu), (*batch, nx)]
+        assert out["f"].shape == (*batch, nx)
+        assert [a.shape for a in out["jac"]] == [(*batch, nx, nx), (*batch, nx, nu)]
+        assert out["wv"].shape == (*batch, 2)
+        assert out["wvj"].shape == (*batch, 2, nx)
+        assert model.rollout(x, np.zeros((5, *batch, nu)), 0.4).shape == (6, *batch, nx)
+    # and an empty horizon
+    assert model.rollout(np.zeros(nx), np.zeros((0, nu)), 0.4).shape == (1, nx)
+
+
+def test_non_contiguous_integer_and_read_only_inputs_give_the_same_results(model):
+    rng = np.random.default_rng(19)
+    x = random_states(model, rng, 6)
+    u = random_inputs(model, rng, 6)
+    expected = _all_outputs(model, x, u)
+    # strided views into larger arrays, and Fortran order
+    x_wide = np.zeros((12, 2 * model.nx))
+    x_wide[::2, ::2] = x
+    u_wide = np.zeros((12, 2 * model.nu))
+    u_wide[::2, ::2] = u
+    _assert_outputs_equal(_all_outputs(model, x_wide[::2, ::2], u_wide[::2, ::2]), expected)
+    _assert_outputs_equal(_all_outputs(model, np.asfortranarray(x), np.asfortranarray(u)), expected)
+    frozen_x, frozen_u = x.copy(), u.copy()
+    frozen_x.setflags(write=False)
+    frozen_u.setflags(write=False)
+    _assert_outputs_equal(_all_outputs(model, frozen_x, frozen_u), expected)
+    # integers (and lists of them) are converted, as floats would be
+    xi = np.round(x * 4).astype(np.int64)
+    ui = np.round(u).astype(np.int32)
+    _assert_outputs_equal(_all_outputs(model, xi, ui), _all_outputs(model, xi * 1.0, ui * 1.0))
+    _assert_outputs_equal(
+        _all_outputs(model, xi.tolist(), ui.tolist()), _all_outputs(model, xi * 1.0, ui * 1.0)
+    )
+    us = np.stack((u, u[::-1]))
+    np.testing.assert_array_equal(
+        model.rollout(xi, np.round(us).astype(int), 0.4), model.rollout(xi * 1.0, np.round(us), 0.4)
+    )
+    np.testing.assert_array_equal(
+        model.rollout(x_wide[::2, ::2], us[:, ::-1][:, ::-1], 0.4), model.rollout(x, us, 0.4)
+    )
+
+
+def test_broadcasting_equals_explicit_copies(model):
+    rng = np.random.default_rng(20)
+    x = random_states(model, rng, 5).reshape(5, 1, model.nx)
+    u = random_inputs(model, rng, 4).reshape(1, 4, model.nu)
+    got = _all_outputs(model, x, u)
+    xb = np.ascontiguousarray(np.broadcast_to(x, (5, 4, model.nx)))
+    ub = np.ascontiguousarray(np.broadcast_to(u, (5, 4, model.nu)))
+    expected = _all_outputs(model, xb, ub)
+    # the read-outs depend on x only and keep its batch shape
+    for key in ("wv", "wvj"):
+        np.testing.assert_array_equal(got[key], expected[key][:, :1])
+        got.pop(key), expected.pop(key)
+    _assert_outputs_equal(got, expected)
+    # one state against a batch of inputs, and a rollout of one robot under many inputs
+    _assert_outputs_equal(
+        {"step": model.step(x[0, 0], u[0], 0.4)}, {"step": model.step(xb[0], ub[0], 0.4)}
+    )
+    us = np.stack((u[0], u[0][::-1]))  # (2 periods, 4, nu)
+    np.testing.assert_array_equal(
+        model.rollout(x[0, 0], us, 0.4), model.rollout(np.tile(x[0, 0], (4, 1)), us, 0.4)
+    )
+    with pytest.raises(ValueError, match="broadcast"):
+        model.step(np.zeros((3, model.nx)), np.zeros((2, model.nu)), 0.4)
+
+
+def test_step_with_jacobians_steps_exactly_like_step(model):
+    """The sensitivity kernel does the plain step's state arithmetic, bit for bit."""
+    rng = np.random.default_rng(21)
+    x = random_states(model, rng, 25)
+    u = random_inputs(model, rng, 25)
+    for substeps in (1, 2, 5):
+        x_next, _, _ = model.step_with_jacobians(x, u, 0.3, substeps)
+        np.testing.assert_array_equal(x_next, model.step(x, u, 0.3, substeps))
+
+
+def test_each_compiled_entry_point_has_a_single_specialisation(model):
+    """Whatever the layout or dtype of the arguments, the kernels see one array type."""
+    rng = np.random.default_rng(22)
+    x = random_states(model, rng, 4)
+    u = random_inputs(model, rng, 4)
+    frozen = x.copy()
+    frozen.setflags(write=False)
+    for xx, uu in ((x, u), (x.T.copy().T, u[::-1]), (x.astype(np.float32), u.astype(int)),
+                   (frozen, u.tolist()), (x[0], u[0])):  # fmt: skip
+        _all_outputs(model, xx, uu)
+        model.rollout(xx, np.stack((uu, uu)), 0.4)
+        model.step(xx, uu, 0.4, check=False)
+        model.step_with_jacobians(xx, uu, 0.4, 2, check=False)
+    for kernel in dataclasses.astuple(model._kernels):
+        assert len(kernel.signatures) == 1, kernel
 
 
 def test_unchecked_fast_path_gives_the_same_results(model):
@@ -532,9 +723,11 @@ def test_divergent_integration_raises_instead_of_returning_inf():
     x = np.array([0.0, 0.0, 0.0, 0.5, 0.5, 6.0])
     tau = np.array([4.2, 4.2, 4.2])
     with pytest.raises(ValueError, match="diverged"):
-        model.step(x, tau, 100.0, substeps=16)  # single state: scalar path
+        model.step(x, tau, 100.0, substeps=16)  # single state
     with pytest.raises(ValueError, match="diverged"):
-        model.step(np.stack((x, x)), tau, 100.0, substeps=16)  # batched kernel
+        model.step(np.stack((x, x)), tau, 100.0, substeps=16)  # batch
+    with pytest.raises(ValueError, match="diverged"):
+        model.step_with_jacobians(np.stack((x, x)), tau, 100.0, substeps=16)
     with pytest.raises(ValueError, match="diverged"):
         model.linearize(x, tau, 100.0, substeps=16)
     with pytest.raises(ValueError, match="diverged"):

@@ -68,7 +68,8 @@ $f$ `(nx,)` and $[A_c \mid B_c]$ `(nx, nx + nu)`. One generic RK4 kernel integra
 such function over a batch of states, with `n` sub-steps and the input held, optionally
 with the exact Jacobians of the discrete map; each model instantiates it in a few
 two-line entry points (`_asr_rollout`, `_asr_step_jacobians`, ...) whose compiled code
-numba caches next to this file, so only the first run on a machine compiles. The public
+numba caches next to this file (in `__pycache__`), so only the first run on a machine
+compiles them, which takes a few seconds per model; later runs load them. The public
 methods check and broadcast their arguments, flatten them to C-contiguous float64 arrays
 (so that each entry point has a single compiled specialisation) and make one compiled
 call: `f`, `jacobians`, `step`, `step_with_jacobians` and `world_velocity` loop over the
@@ -115,7 +116,7 @@ def _as_float_array(value: ArrayLike, name: str) -> FloatArray:
 
 
 @njit(cache=True, error_model="numpy")
-def _all_finite(flat):  # type: ignore[no-untyped-def]
+def _all_finite(flat):
     finite = True
     for value in flat:
         finite &= math.isfinite(value)
@@ -182,7 +183,7 @@ def _kernel_array(arr: FloatArray, batch: tuple[int, ...], size: int) -> FloatAr
     """`arr (..., size)` broadcast to `batch` and flattened to a `(m, size)` kernel argument.
 
     The result is always float64, C-contiguous, aligned and writeable: numba compiles one
-    specialisation per array layout, and these are the only layout the kernels see.
+    specialisation per array type, and this is the only one the kernels see.
     """
     if arr.shape[:-1] != batch:
         arr = np.broadcast_to(arr, (*batch, size))
@@ -214,7 +215,7 @@ _RK4_WEIGHT = (1.0 / 6.0, 1.0 / 3.0, 1.0 / 3.0, 1.0 / 6.0)
 
 
 @_inline
-def _rk4_advance(dynamics, x, u, p, h, n, xi, k, acc, jac):  # type: ignore[no-untyped-def]
+def _rk4_advance(dynamics, x, u, p, h, n, xi, k, acc, jac):
     """Advance one state `x (nx,)` in place by `n` RK4 sub-steps of `h` [s], input `u` held.
 
     `xi`, `k`, `acc` `(nx,)` and `jac` `(nx, nx + nu)` are scratch arrays.
@@ -238,7 +239,7 @@ def _rk4_advance(dynamics, x, u, p, h, n, xi, k, acc, jac):  # type: ignore[no-u
 
 
 @_inline
-def _rollout_kernel(dynamics, nx, nu, x0, us, p, h, n, out):  # type: ignore[no-untyped-def]
+def _rollout_kernel(dynamics, nx, nu, x0, us, p, h, n, out):
     """`out[k, b]` = state of robot `b` after `k + 1` periods from `x0[b]` under `us[:, b]`.
 
     `x0 (m, nx)`, `us (N, m, nu)`, `out (N, m, nx)`; each period is `n` RK4 sub-steps of
@@ -263,9 +264,7 @@ def _rollout_kernel(dynamics, nx, nu, x0, us, p, h, n, out):  # type: ignore[no-
 
 
 @_inline
-def _step_jacobians_kernel(  # type: ignore[no-untyped-def]
-    dynamics, nx, nu, npos, x0, u, p, h, n, out_x, out_a, out_b
-):
+def _step_jacobians_kernel(dynamics, nx, nu, npos, x0, u, p, h, n, out_x, out_a, out_b):
     r"""RK4 step of each state `x0[b]` under `u[b]` and its exact Jacobians `out_a`, `out_b`.
 
     The sensitivity $S = \partial x / \partial (x_0, u)$ `(nx, nx + nu)` starts at
@@ -354,9 +353,7 @@ def _step_jacobians_kernel(  # type: ignore[no-untyped-def]
 
 
 @_inline
-def _derivatives_kernel(  # type: ignore[no-untyped-def]
-    dynamics, nx, nu, x, u, p, out_f, out_a, out_b, with_jac
-):
+def _derivatives_kernel(dynamics, nx, nu, x, u, p, out_f, out_a, out_b, with_jac):
     """`f` and, with `with_jac`, `A_c`, `B_c` of each state `x[b]` under input `u[b]`."""
     jac = np.zeros((nx, nx + nu))
     for b in range(x.shape[0]):
@@ -370,9 +367,7 @@ def _derivatives_kernel(  # type: ignore[no-untyped-def]
 
 
 @_inline
-def _world_velocity_kernel(  # type: ignore[no-untyped-def]
-    dynamics, nx, nu, x, p, out_w, out_j, with_jac
-):
+def _world_velocity_kernel(dynamics, nx, nu, x, p, out_w, out_j, with_jac):
     """Position rows of `f` (and of `A_c`): the world velocity is the position's rate.
 
     For every model here those rows do not depend on the input; zero input is used.
@@ -1001,7 +996,7 @@ class ASRParams:
 
 
 @_jit
-def _asr_f_jac(x, tau, p, f, jac, with_jac):  # type: ignore[no-untyped-def]
+def _asr_f_jac(x, tau, p, f, jac, with_jac):
     r"""The ASR's $f$ (eq. 3, module docstring) and, with `with_jac`, $[A_c \mid B_c]$.
 
     `p = (m11, m22, m33, X_u, Y_v, N_r, X_uu, Y_vv, N_rr)`. The drag terms'
@@ -1016,7 +1011,9 @@ def _asr_f_jac(x, tau, p, f, jac, with_jac):  # type: ignore[no-untyped-def]
     xuu, yvv, nrr = p[6], p[7], p[8]
     psi, u, v, r = x[2], x[3], x[4], x[5]
     c, s = math.cos(psi), math.sin(psi)
-    speed = math.hypot(u, v)  # |nu_h|
+    # |nu_h|; not hypot, whose overflow guard costs a third of a rollout (an overflow of
+    # u^2 means |u| > 1e154 m/s, a divergence that the kernels report anyway)
+    speed = math.sqrt(u * u + v * v)
     # eta' = J(psi) nu
     f[0] = c * u - s * v
     f[1] = s * u + c * v
@@ -1052,22 +1049,22 @@ def _asr_f_jac(x, tau, p, f, jac, with_jac):  # type: ignore[no-untyped-def]
 
 # entry points: nx = 6, nu = 3; f does not depend on the first 2 states (the position)
 @_jit
-def _asr_rollout(x0, us, p, h, n, out):  # type: ignore[no-untyped-def]
+def _asr_rollout(x0, us, p, h, n, out):
     return _rollout_kernel(_asr_f_jac, 6, 3, x0, us, p, h, n, out)
 
 
 @_jit
-def _asr_step_jacobians(x0, u, p, h, n, out_x, out_a, out_b):  # type: ignore[no-untyped-def]
+def _asr_step_jacobians(x0, u, p, h, n, out_x, out_a, out_b):
     return _step_jacobians_kernel(_asr_f_jac, 6, 3, 2, x0, u, p, h, n, out_x, out_a, out_b)
 
 
 @_jit
-def _asr_derivatives(x, u, p, out_f, out_a, out_b, with_jac):  # type: ignore[no-untyped-def]
+def _asr_derivatives(x, u, p, out_f, out_a, out_b, with_jac):
     _derivatives_kernel(_asr_f_jac, 6, 3, x, u, p, out_f, out_a, out_b, with_jac)
 
 
 @_jit
-def _asr_world_velocity(x, p, out_w, out_j, with_jac):  # type: ignore[no-untyped-def]
+def _asr_world_velocity(x, p, out_w, out_j, with_jac):
     _world_velocity_kernel(_asr_f_jac, 6, 3, x, p, out_w, out_j, with_jac)
 
 
@@ -1258,7 +1255,7 @@ class ASRModel(RobotModel):
 # double integrator
 # --------------------------------------------------------------------------------------
 @_jit
-def _double_integrator_f_jac(x, force, p, f, jac, with_jac):  # type: ignore[no-untyped-def]
+def _double_integrator_f_jac(x, force, p, f, jac, with_jac):
     r"""$\dot p = v$, $m \dot v = F - c v$ and, with `with_jac`, its constant $[A_c \mid B_c]$.
 
     `p = (m, c)`; only the structurally non-zero entries of `jac` are written.
@@ -1281,28 +1278,24 @@ def _double_integrator_f_jac(x, force, p, f, jac, with_jac):  # type: ignore[no-
 
 # entry points: nx = 4, nu = 2; f does not depend on the first 2 states (the position)
 @_jit
-def _double_integrator_rollout(x0, us, p, h, n, out):  # type: ignore[no-untyped-def]
+def _double_integrator_rollout(x0, us, p, h, n, out):
     return _rollout_kernel(_double_integrator_f_jac, 4, 2, x0, us, p, h, n, out)
 
 
 @_jit
-def _double_integrator_step_jacobians(  # type: ignore[no-untyped-def]
-    x0, u, p, h, n, out_x, out_a, out_b
-):
+def _double_integrator_step_jacobians(x0, u, p, h, n, out_x, out_a, out_b):
     return _step_jacobians_kernel(
         _double_integrator_f_jac, 4, 2, 2, x0, u, p, h, n, out_x, out_a, out_b
     )
 
 
 @_jit
-def _double_integrator_derivatives(  # type: ignore[no-untyped-def]
-    x, u, p, out_f, out_a, out_b, with_jac
-):
+def _double_integrator_derivatives(x, u, p, out_f, out_a, out_b, with_jac):
     _derivatives_kernel(_double_integrator_f_jac, 4, 2, x, u, p, out_f, out_a, out_b, with_jac)
 
 
 @_jit
-def _double_integrator_world_velocity(x, p, out_w, out_j, with_jac):  # type: ignore[no-untyped-def]
+def _double_integrator_world_velocity(x, p, out_w, out_j, with_jac):
     _world_velocity_kernel(_double_integrator_f_jac, 4, 2, x, p, out_w, out_j, with_jac)
 
 

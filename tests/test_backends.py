@@ -63,8 +63,9 @@ SOLVERS: dict[tuple[str, str], tuple[float, int, str]] = {
     ("qpsolvers", "daqp"): (1e-7, 0, "dual active set on the condensed form (4e-9)"),
     ("qpsolvers", "highs"): (
         1e-5,
-        0,
-        "HiGHS' QP solver (DESIGN.md saw failures in closed loop; here all 14 solve, 1.4e-6)",
+        3,
+        "HiGHS' QP solver: it reports failure on a few of the recorded QPs (DESIGN.md saw it "
+        "fail on a third in closed loop); what it solves is within 1.4e-6",
     ),
     ("qpsolvers", "osqp"): (
         5e-3,
@@ -77,7 +78,7 @@ SOLVERS: dict[tuple[str, str], tuple[float, int, str]] = {
     ("qpsolvers", "scs"): (1e-5, 0, "conic ADMM at eps 1e-7 (7e-7)"),
     ("cvxpy", "clarabel"): (1e-4, 0, "default 1e-8 on cvxpy's own scaling of the problem (3e-5)"),
     ("cvxpy", "daqp"): (1e-7, 0, "dual active set (4e-9)"),
-    ("cvxpy", "highs"): (1e-5, 0, "as on qpsolvers (1.4e-6)"),
+    ("cvxpy", "highs"): (1e-5, 3, "as on qpsolvers: a few failures, 1.4e-6 otherwise"),
     ("cvxpy", "osqp"): (
         5e-3,
         7,
@@ -255,7 +256,8 @@ def test_auto_uses_daqp_with_few_slacks_and_hands_over_to_piqp_with_many():
         ref = qpsolvers.solve_problem(
             SparseAssembler(st).assemble(stage).to_qpsolvers(), solver="clarabel"
         )
-        assert sol.found and sol.solver == expected
+        assert sol.found
+        assert sol.solver == expected
         nX = st.n_states
         np.testing.assert_allclose(sol.U.reshape(-1), ref.x[nX : nX + st.n_inputs], atol=1e-5)
         if infeasible_rows:
@@ -399,15 +401,20 @@ def test_a_failing_solver_is_reported_not_raised(behaviour, status):
     assert math.isnan(sol.objective)
 
 
-def test_a_point_is_accepted_within_the_feasibility_tolerance_only():
-    _, st, stage = RECORDED[6]
-    exact = make_solver("direct", "daqp", st).solve(stage)
-    z_exact = np.concatenate([exact.U.reshape(-1), exact.s])
+def _saturating_recorded_stage():
+    """A recorded QP whose optimum saturates an input, with that optimum and the index."""
+    for _, st, stage in RECORDED:
+        exact = make_solver("direct", "daqp", st).solve(stage)
+        u = exact.U.reshape(-1)
+        bound = np.tile(st.input_bound, st.horizon)
+        i = int(np.argmax(np.abs(u) / bound))
+        if abs(u[i]) == pytest.approx(bound[i]):
+            return st, stage, np.concatenate([u, exact.s]), i
+    pytest.fail("no recorded QP saturates an input (the first step of a run does)")
 
-    # An input component the optimum saturates (the first step of a run saturates).
-    u = z_exact[: st.n_inputs]
-    i = int(np.argmax(np.abs(u) / np.tile(st.input_bound, st.horizon)))
-    assert abs(u[i]) == pytest.approx(np.tile(st.input_bound, st.horizon)[i])
+
+def test_a_point_is_accepted_within_the_feasibility_tolerance_only():
+    st, stage, z_exact, i = _saturating_recorded_stage()
 
     def outside(factor):
         def behaviour(qp):

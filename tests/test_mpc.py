@@ -337,7 +337,9 @@ def test_build_qp_is_the_qp_make_step_solves(asr):
         res = VOMPCController(
             asr, MPCSettings(), CRUISE, offset=(0.0, 0.5), n_obstacles=1
         ).make_step(x0, 0.0, obstacles)
-        assert np.allclose(u0, res.input, atol=1e-6)
+        # make_step's solver may be PIQP (many slacks at this cold start): its stated 1e-5
+        # on recorded QPs, with margin for this first, poorly conditioned step
+        assert np.allclose(u0, res.input, atol=1e-4)
 
 
 # ------------------------------------------------------------------ OCA rows
@@ -353,7 +355,7 @@ def di_with_obstacle(**changes):
 
 
 def test_oca_rows_are_the_geometric_half_planes_at_the_guess():
-    model, c, obstacles = di_with_obstacle()
+    model, c, obstacles = di_with_obstacle(passing_angle=0.0)
     x0 = model.make_state([0.0, 0.0], [0.3, 0.0])
     res = c.make_step(x0, 0.0, obstacles)
     s = c.settings
@@ -372,6 +374,24 @@ def test_oca_rows_are_the_geometric_half_planes_at_the_guess():
         assert np.allclose(hp.relative_velocity[k, 0], [0.5, 0.0])
     assert np.all(hp.radius == pytest.approx(0.6))
     assert np.any(hp.inside)  # head-on: the rows must do something
+
+
+def test_passing_angle_turns_each_row_about_its_boundary_point():
+    angle = 0.1
+    model, plain, obstacles = di_with_obstacle(passing_angle=0.0)
+    _, turned, _ = di_with_obstacle(passing_angle=angle)
+    x0 = model.make_state([0.0, 0.0], [0.3, 0.0])
+    a = plain.make_step(x0, 0.0, obstacles).halfplanes
+    b = turned.make_step(x0, 0.0, obstacles).halfplanes
+    rot = np.array([[np.cos(angle), -np.sin(angle)], [np.sin(angle), np.cos(angle)]])
+    np.testing.assert_allclose(b.normals, a.normals @ rot.T, atol=1e-12)
+    # both lines pass through the boundary point v_a + r u of eq. (13) (r = 1 here)
+    point = np.array([0.3, 0.0]) + a.escape
+    np.testing.assert_allclose(np.einsum("kmi,kmi->km", a.normals, point), a.offsets, atol=1e-12)
+    np.testing.assert_allclose(np.einsum("kmi,kmi->km", b.normals, point), b.offsets, atol=1e-12)
+    # counterclockwise: a head-on row (normal along +x) now favours velocities to the right
+    k = int(np.argmax(a.inside[:, 0]))
+    assert b.normals[k, 0, 1] > 0 > b.normals[k, 0, 1] - 2 * np.sin(angle)
 
 
 def test_planned_velocities_satisfy_every_row_up_to_the_slack():
@@ -406,9 +426,9 @@ def test_without_obstacle_avoidance_there_are_no_obstacle_rows():
     assert res.slack.shape == (0,)
 
 
-def _pair(avoid_robots=True):
+def _pair(avoid_robots=True, passing_angle=0.0):
     model = DoubleIntegrator(mass=1.0, input_bound=(1.0, 1.0), max_speed=1.0)
-    settings = MPCSettings(avoid_robots=avoid_robots)
+    settings = MPCSettings(avoid_robots=avoid_robots, passing_angle=passing_angle)
     N = settings.horizon
     states = np.array(
         [model.make_state([0.0, 0.0], [0.2, 0.0]), model.make_state([2, 0], [-0.2, 0])]

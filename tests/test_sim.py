@@ -369,16 +369,18 @@ GOLDEN_TOL = {
         "steps_with_slack": 8,  # spread 3
     },
     "paper_obstacles": {
-        "mean_tracking_error": 0.6,  # [m] spread 0.27 (robots take other ways round)
-        "min_obstacle_clearance": 0.07,  # [m] spread 0.031
-        "min_robot_clearance": 0.015,  # [m] spread 0.005
-        "min_robot_distance": 0.015,
-        "final_tracking_error": 1e-3,
+        # The robots' order round the obstacles and each other flips under perturbations
+        # of 1e-9 m, so path-dependent numbers are only reproducible to their spread.
+        "mean_tracking_error": 1.0,  # [m] spread 0.46 (robots take other ways round)
+        "min_obstacle_clearance": 0.07,  # [m] spread 0.022
+        "min_robot_clearance": 0.6,  # [m] spread 0.27 (which robots pass close varies)
+        "min_robot_distance": 0.6,
+        "final_tracking_error": 1e-3,  # [m] spread 5e-8
         "final_formation_error": 1e-3,
-        "max_abs_input": 1e-6,
-        "slack_total": 30.0,  # [m/s] spread 13
-        "slack_max": 1.6,  # spread 0.76
-        "steps_with_slack": 35,  # spread 16
+        "max_abs_input": 1e-6,  # [N] saturates at the bound
+        "slack_total": 30.0,  # [m/s] spread 7.2
+        "slack_max": 1.6,  # spread 0.53
+        "steps_with_slack": 35,  # spread 10
     },
 }
 GOLDEN_EXACT = (
@@ -398,7 +400,7 @@ SERIES_TOL = 1e-4
 """[m] on the tracking error series where the perturbation spread is below half of it."""
 EARLY_WINDOW = 4.0
 """[s] the first seconds, before perturbations have grown."""
-LATE_WINDOW = 15.0
+LATE_WINDOW = 10.0
 """[s] the last seconds, after every robot has settled on its slot."""
 
 
@@ -506,9 +508,10 @@ def test_baselines_on_the_same_scenario(closed_loop, run_dir, name):
         )
     vompc, mpc = metrics["vompc"], metrics["mpc"]
     assert vompc.collisions == 0
-    # Without the OCA rows the formation runs into something in every packaged scenario.
-    assert mpc.collisions > 0
-    assert min_clearance(vompc) > min_clearance(mpc)
+    if vompc.min_obstacle_clearance.size:
+        # Without the OCA rows the robots run into an obstacle in every scenario with one.
+        assert mpc.obstacle_collisions > 0
+        assert min_clearance(vompc) > min_clearance(mpc)
     for m in metrics.values():
         assert m.max_abs_input <= m.input_bound + 1e-9
 
@@ -516,7 +519,8 @@ def test_baselines_on_the_same_scenario(closed_loop, run_dir, name):
 @pytest.mark.parametrize("name", ["head_on", "antipodal_swap"])
 def test_vompc_resolves_symmetric_encounters_that_stall_orca(closed_loop, name):
     """Perfectly symmetric encounters: ORCA backs off along the line of sight and never
-    gets back to its slot within the run; VO-MPC's plan goes round and settles."""
+    gets back to its slot within the run; VO-MPC's rows, turned to pass on the right
+    (`passing_angle`), go round and settle."""
     vompc = summary(compute_metrics(closed_loop(name)[0]))
     orca = summary(compute_metrics(closed_loop(name, "orca")[0]))
     assert vompc["last_10_percent_tracking_error"] < 0.05

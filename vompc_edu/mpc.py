@@ -468,12 +468,21 @@ class VOMPCController:
             resp[n_obs:] = s.robot_responsibility
         radius += self.safety_radius
         rows = oca_rows(p_a, v_a, p_b, v_b, radius, s.tau, dt, resp, validate=False)
+        normals, offsets = rows.normals, rows.offsets
+        if s.passing_angle > 0:
+            # turn each line counterclockwise about its boundary point v_a + r u
+            c, sn = math.cos(s.passing_angle), math.sin(s.passing_angle)
+            turned = np.empty_like(normals)
+            turned[..., 0] = c * normals[..., 0] - sn * normals[..., 1]
+            turned[..., 1] = sn * normals[..., 0] + c * normals[..., 1]
+            point = v_a + resp[None, :, None] * rows.u
+            normals, offsets = turned, np.einsum("kmi,kmi->km", turned, point)
         sources = [("obstacle", j) for j in range(n_obs)]
         if n_rob:
             sources += [("robot", int(j)) for j in others]
         return {
-            "normals": rows.normals,
-            "offsets": rows.offsets,
+            "normals": normals,
+            "offsets": offsets,
             "escape": rows.u,
             "inside": rows.inside,
             "v_rel": v_a - v_b,

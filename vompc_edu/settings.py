@@ -94,6 +94,16 @@ class MPCSettings:
     """Share of the escape vector taken against a non-cooperative obstacle (the paper: 1)."""
     robot_responsibility: float = 0.5
     """Share taken against another robot running the same controller (ORCA: 1/2)."""
+    passing_angle: float = 0.1
+    """Pass on the right [rad]: every OCA half-plane is turned counterclockwise by this
+    angle about its boundary point `v_a + r u`, so that of two velocities equally far
+    from the VO the one passing the other disc on the right is allowed first. In a
+    symmetric encounter (a head-on obstacle, robots swapping places through one point)
+    the rows alone point along the line of sight and the optimum is to brake and back
+    away, which an exact solver keeps doing; the shared convention (COLREG rule 14: alter
+    course to starboard) breaks the tie the same way for every robot. The turned line
+    cuts a sliver of width about `angle |u|` off the VO near its boundary point, which
+    the safety radius covers. 0 turns it off."""
     max_iterations: int = 1
     """QPs per control step: 1 is the real-time iteration; more iterate the linearisation."""
     iteration_tol: float = 1e-3
@@ -128,6 +138,9 @@ class MPCSettings:
         _check_positive("dt", self.dt)
         _check_positive("tau", self.tau)
         _check_positive("iteration_tol", self.iteration_tol)
+        _check_positive("passing_angle", self.passing_angle, allow_zero=True)
+        if self.passing_angle >= 0.5:
+            raise ValueError(f"passing_angle must be below 0.5 rad, got {self.passing_angle!r}")
         for name in ("obstacle_responsibility", "robot_responsibility"):
             value = getattr(self, name)
             _check_positive(name, value)

@@ -1,0 +1,93 @@
+"""Screenshot of the viewer on the paper's obstacle scenario, for the README and the docs.
+
+    python scripts/viewer_screenshot.py [--out docs/images/viewer.png] [--time 24]
+        [--robot asr2] [--width 1280] [--height 800]
+
+Runs the closed loop headless to the given time, serves the viewer on a free local port,
+opens it in headless Debian chromium through playwright and saves a PNG.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+CHROMIUM = "/usr/bin/chromium"
+CHROMIUM_ARGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+]
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=Path, default=Path("docs/images/viewer.png"))
+    parser.add_argument("--scenario", default="paper_obstacles")
+    parser.add_argument("--time", type=float, default=24.0, help="simulated time [s]")
+    parser.add_argument("--robot", default="asr2", help="robot whose overlays are drawn")
+    parser.add_argument("--width", type=int, default=1280)
+    parser.add_argument("--height", type=int, default=800)
+    parser.add_argument("--chromium", default=CHROMIUM)
+    parser.add_argument(
+        "--zoom", type=float, default=11.0, help="width of the view [m]; 0: whole scenario"
+    )
+    args = parser.parse_args(argv)
+
+    from playwright.sync_api import sync_playwright
+
+    from vompc_edu.viewer import ViewerApp, make_server
+
+    if not Path(args.chromium).exists():
+        print(f"viewer_screenshot: {args.chromium} not found", file=sys.stderr)
+        return 2
+    server = make_server("127.0.0.1", 0)
+    try:
+        app = ViewerApp(server, args.scenario)
+        names = [r.name for r in app.scenario.robots]
+        if args.robot in names:
+            app.gui.robot.value = args.robot
+        steps = round(args.time / app.sim.dt)
+        for _ in range(steps):
+            app.request("step")
+            app.tick()
+        app.tick()
+        url = f"http://127.0.0.1:{server.get_port()}/"
+        with sync_playwright() as p:
+            browser = p.chromium.launch(executable_path=args.chromium, args=CHROMIUM_ARGS)
+            page = browser.new_page(viewport={"width": args.width, "height": args.height})
+            page.goto(url)
+            page.get_by_text("Readouts").first.wait_for(timeout=30_000)
+            time.sleep(1.0)
+            if args.zoom > 0:
+                # closer than the default whole-scenario view, around the selected robot
+                i = app.options.selected
+                x, y = app.sim.model.position(app.sim.states[i])
+                half = args.zoom / 2
+                bounds = (x - half, y - 0.62 * half, x + half, y + 0.62 * half)
+                for client in server.get_clients().values():
+                    position, look_at = app.camera_pose(client, bounds)
+                    client.camera.position = position
+                    client.camera.look_at = look_at
+            # the software-rendering notice of headless chromium is not part of the viewer
+            for close in page.locator(".mantine-Notification-closeButton").all():
+                close.click()
+            time.sleep(1.5)
+            args.out.parent.mkdir(parents=True, exist_ok=True)
+            page.screenshot(path=str(args.out))
+            browser.close()
+    finally:
+        server.stop()
+    print(f"viewer_screenshot: wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

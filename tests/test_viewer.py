@@ -1,0 +1,503 @@
+"""The viewer without a browser: a `ViewerApp` on a viser server bound to a free port.
+
+The oracles are an independent `Simulation` of the same scenario given the same edits, and
+the velocity-obstacle geometry recomputed from the drawn positions.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+import threading
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+pytest.importorskip("viser")
+
+from vompc_edu.backends import QPSolution, available_solvers
+from vompc_edu.cli import main as cli_main
+from vompc_edu.mpc import Obstacles
+from vompc_edu.scenario import ScenarioError, load_scenario, scenario_from_toml
+from vompc_edu.sim import SimLog, Simulation
+from vompc_edu.viewer import ViewerApp, exposure_warning, make_server, run_viewer
+from vompc_edu.viewer.drawing import (
+    VO_ARC_POINTS,
+    halfplane_segment,
+    halfplane_shade,
+    later_steps,
+    vo_polygon,
+)
+
+SCENARIO = "paper_obstacles"
+
+
+@pytest.fixture(scope="module")
+def server():
+    srv = make_server("127.0.0.1", 0)
+    yield srv
+    srv.stop()
+
+
+@pytest.fixture
+def app():
+    srv = make_server("127.0.0.1", 0)
+    application = ViewerApp(srv, SCENARIO)
+    yield application
+    srv.stop()
+
+
+def _moved(obstacles: Obstacles, j: int, position) -> Obstacles:
+    p = obstacles.positions.copy()
+    p[j] = position
+    return Obstacles(p, obstacles.velocities, obstacles.radii)
+
+
+def _to_velocity(app: ViewerApp, i: int, world) -> np.ndarray:
+    """Invert the drawing map x = p_a + S v of robot i."""
+    p_a = app.sim.model.position(app.sim.states[i])
+    return (np.asarray(world)[..., :2] - p_a) / app.options.scale
+
+
+# ------------------------------------------------------------------ pure drawing geometry
+
+
+def test_vo_polygon_arc_lies_on_the_cutoff_circle_and_legs_on_the_tangents():
+    p_rel, radius, tau = np.array([3.0, 1.0]), 0.8, 2.0
+    poly = vo_polygon(p_rel, radius, tau, extent=3.0)
+    assert poly.shape == (VO_ARC_POINTS + 2, 2)
+    arc = poly[1:-1]
+    np.testing.assert_allclose(
+        np.linalg.norm(arc - p_rel / tau, axis=1), radius / tau, rtol=0, atol=1e-12
+    )
+    # the far leg ends lie on the tangent lines from the apex: distance to p_rel is R sin-free
+    for end in (poly[0], poly[-1]):
+        direction = end / np.linalg.norm(end)
+        distance = abs(direction[0] * p_rel[1] - direction[1] * p_rel[0])
+        assert distance == pytest.approx(radius, abs=1e-12)
+
+
+def test_vo_polygon_is_none_when_the_discs_overlap():
+    assert vo_polygon(np.array([0.3, 0.0]), 0.5, 2.0, extent=1.0) is None
+
+
+def test_halfplane_segment_lies_on_the_line_and_shade_on_the_forbidden_side():
+    normal = np.array([0.6, 0.8])
+    offset = 0.7
+    seg = halfplane_segment(normal, offset, center=np.array([2.0, -1.0]), half_length=1.5)
+    np.testing.assert_allclose(seg @ normal, offset, atol=1e-12)
+    assert np.linalg.norm(seg[1] - seg[0]) == pytest.approx(3.0)
+    quad = halfplane_shade(normal, offset, np.array([2.0, -1.0]), 1.5, depth=0.4)
+    values = quad @ normal - offset
+    assert np.all(values >= -1e-12)
+    assert values.max() == pytest.approx(0.4)
+
+
+def test_later_steps_start_at_zero_and_stay_inside_the_horizon():
+    for horizon in (1, 2, 5, 20, 37):
+        steps = later_steps(horizon)
+        assert steps[0] == 0
+        assert steps.max() <= horizon - 1
+        assert np.all(np.diff(steps) > 0)
+
+
+# ----------------------------------------------------------------------------- the app
+
+
+def test_app_on_port_zero_draws_every_node_family(app):
+    assert app.server.get_port() > 0
+    names = set(app.scene.nodes.names())
+    n, m = app.sim.n_robots, len(app.sim.obstacles)
+    sel = app.options.selected
+    for i in range(n):
+        assert {f"/robots/{i}", f"/horizons/{i}", f"/slots/{i}"} <= names
+    for j in range(m):
+        assert {f"/obstacles/{j}", f"/obstacles/{j}/body", f"/obstacles/{j}/safety"} <= names
+    for k in range(m):
+        assert {f"/vo/{sel}/{k}/fill", f"/oca/{sel}/{k}/line", f"/oca/{sel}/{k}/shade"} <= names
+    assert app.message == ""
+
+
+def test_moving_an_obstacle_resolves_and_redraws_as_the_library_solves():
+    srv = make_server("127.0.0.1", 0)
+    try:
+        app = ViewerApp(srv, SCENARIO)
+        oracle = Simulation(load_scenario(SCENARIO))
+        for _ in range(6):
+            app.request("step")
+            app.tick()
+            oracle.make_step()
+        oracle.solve()  # the app solved the current step once already
+        i = app.options.selected
+        before = {k: v.copy() for k, v in app.scene.last_drawn.items()}
+        p_a = oracle.model.position(oracle.states[i])
+        target = p_a + np.array([1.2, 0.4])
+        app.move_obstacle(1, target)
+        assert app.tick()
+        oracle.set_obstacles(_moved(oracle.obstacles, 1, target))
+        expected = oracle.solve()
+        assert app.sim.t == oracle.t  # re-solved, not advanced
+        for got, want in zip(app.results, expected, strict=True):
+            np.testing.assert_allclose(got.states, want.states, atol=1e-9)
+            np.testing.assert_allclose(got.halfplanes.normals, want.halfplanes.normals, atol=1e-12)
+        # horizons drawn where the library predicts
+        for r in range(app.sim.n_robots):
+            drawn = app.scene.last_drawn[f"/horizons/{r}"]
+            np.testing.assert_allclose(drawn, expected[r].states[:, :2], atol=1e-9)
+        # the half-plane of obstacle 1 at step 0: the drawn line is n.v = c, the shade n.v >= c
+        hp = expected[i].halfplanes
+        m = hp.sources.index(("obstacle", 1))
+        n_vec, c = hp.normals[0, m], hp.offsets[0, m]
+        line = _to_velocity(app, i, app.scene.last_drawn[f"/oca/{i}/{m}/line"])
+        np.testing.assert_allclose(line @ n_vec, c, atol=1e-9)
+        shade = _to_velocity(app, i, app.scene.last_drawn[f"/oca/{i}/{m}/shade"])
+        assert np.all(shade @ n_vec >= c - 1e-9)
+        assert not np.allclose(
+            before[f"/oca/{i}/{m}/line"], app.scene.last_drawn[f"/oca/{i}/{m}/line"]
+        )
+        # the cone: arc on the cut-off circle of p_rel = p_b - p_a, shifted by v_b
+        R = oracle.safety_radii[i] + oracle.obstacles.radii[1]
+        tau = oracle.settings.tau
+        cone = _to_velocity(app, i, app.scene.last_drawn[f"/vo/{i}/{m}/fill"])
+        arc = cone[1:-1] - oracle.obstacles.velocities[1]
+        p_rel = target - p_a
+        np.testing.assert_allclose(np.linalg.norm(arc - p_rel / tau, axis=1), R / tau, atol=1e-9)
+    finally:
+        srv.stop()
+
+
+def test_typed_obstacle_velocity_shifts_the_cone_by_the_change_without_advancing(app):
+    g = app.gui
+    i = app.options.selected
+    g.obstacle.value = app._obstacle_names[1]
+    app.tick()
+    t_before, steps_before = app.sim.t, app.sim.log.n_steps
+    m = app.results[i].halfplanes.sources.index(("obstacle", 1))
+    cone_before = app.scene.last_drawn[f"/vo/{i}/{m}/fill"].copy()
+    v_old = app.sim.obstacles.velocities[1].copy()
+    v_new = np.array([0.1, 0.4])
+    g.obs_velocity.value = (float(v_new[0]), float(v_new[1]))
+    assert app.tick()
+    assert app.message == ""
+    np.testing.assert_allclose(app.sim.obstacles.velocities[1], v_new)
+    assert (app.sim.t, app.sim.log.n_steps) == (t_before, steps_before)
+    cone_after = app.scene.last_drawn[f"/vo/{i}/{m}/fill"]
+    # the VO of eq. (11) depends on p_rel only: a new v_b translates the drawn cone by S dv
+    shift = np.broadcast_to(app.options.scale * (v_new - v_old), cone_after.shape)
+    np.testing.assert_allclose(cone_after - cone_before, shift, atol=1e-9)
+    arrow = app.scene.last_drawn["/obstacles/1/velocity"]
+    np.testing.assert_allclose(arrow[0, 1, :2] - arrow[0, 0, :2], app.options.scale * v_new)
+
+
+def test_changing_solver_agrees_with_the_default_and_is_reported(app):
+    if "piqp" not in available_solvers("direct"):
+        pytest.skip("piqp is not installed")
+    oracle = Simulation(load_scenario(SCENARIO))
+    oracle.solve()
+    expected = oracle.solve()  # the same linearisation the app's re-solve starts from
+    app.gui.solver.value = "piqp"
+    assert app.tick()
+    assert app.message == ""
+    assert {r.solver for r in app.results} == {"piqp"}
+    for got, want in zip(app.results, expected, strict=True):
+        # both solvers meet the QP's optimum to well below a millimetre
+        np.testing.assert_allclose(got.states[:, :2], want.states[:, :2], atol=1e-4)
+    assert "piqp" in app.gui.readout.content
+
+
+def test_changing_the_horizon_redraws_horizons_with_n_plus_one_points(app):
+    app.gui.horizon.value = 8
+    assert app.tick()
+    assert app.sim.settings.horizon == 8
+    for i in range(app.sim.n_robots):
+        assert app.scene.last_drawn[f"/horizons/{i}"].shape == (9, 2)
+    app.request("step")
+    app.tick()
+    assert app.sim.log.n_steps == 1
+    # the log with two horizon lengths still exports
+    log = SimLog.load(io.BytesIO(app.export_log_npz()))
+    assert log.n_steps == 1
+
+
+@pytest.mark.parametrize(
+    ("field", "bad"),
+    [
+        ("obs_radius", -1.0),
+        ("obs_radius", math.nan),
+        ("obs_velocity", (math.nan, 0.0)),
+        ("obs_position", (math.inf, 1.0)),
+        ("horizon", 0),
+        ("tau", math.nan),
+        ("w_slack", -1.0),
+        ("scale", 0.0),
+        ("speed", math.nan),
+        ("solver", "no_such_solver"),
+    ],
+)
+def test_bad_values_are_refused_and_the_last_good_value_comes_back(app, field, bad):
+    handle = getattr(app.gui, field)
+    good = handle.value
+    obstacles, settings = app.sim.obstacles, app.sim.settings
+    handle.value = bad
+    app.tick()
+    assert app.message.startswith("Refused")
+    assert app.gui.message.visible
+    assert handle.value == good
+    assert app.sim.settings == settings
+    np.testing.assert_array_equal(app.sim.obstacles.positions, obstacles.positions)
+    np.testing.assert_array_equal(app.sim.obstacles.radii, obstacles.radii)
+    # the session goes on: a good edit afterwards is applied and clears the message
+    app.move_obstacle(0, obstacles.positions[0] + 0.5)
+    app.tick()
+    assert app.message == ""
+    np.testing.assert_allclose(app.sim.obstacles.positions[0], obstacles.positions[0] + 0.5)
+
+
+def test_an_idle_tick_sends_nothing(app):
+    app.gui.obs_radius.value = -2.0  # refused, restored by the app itself
+    app.tick()
+    updates = app.scene.nodes.updates
+    assert not app.tick()
+    assert app.scene.nodes.updates == updates
+
+
+def test_many_edits_do_not_grow_the_scene(app):
+    g = app.gui
+    # nodes are made the first time they are needed: show everything once
+    g.all_robots.value = True
+    g.show_robot_vo.value = True
+    for _ in range(3):
+        app.request("step")
+        app.tick()
+    count = app.node_count
+    viser_nodes = getattr(app.server.scene, "_handle_from_node_name", None)
+    viser_count = len(viser_nodes) if viser_nodes is not None else None
+    rng = np.random.default_rng(7)
+    solvers = tuple(
+        name for name in ("auto", "piqp", "daqp") if name in ("auto", *available_solvers())
+    )
+    for k in range(30):
+        app.move_obstacle(k % 2, rng.uniform(-3, 6, size=2))
+        if k % 7 == 0:
+            g.obs_velocity.value = tuple(float(x) for x in rng.uniform(-0.3, 0.3, size=2))
+        if k % 11 == 0:
+            g.solver.value = solvers[k % len(solvers)]
+        if k % 13 == 0:
+            g.robot.value = g.robot.options[k % len(g.robot.options)]
+            g.all_robots.value = not g.all_robots.value
+        if k % 17 == 0:
+            app.request("step")
+        app.tick()
+    assert app.node_count == count
+    if viser_count is not None:
+        assert len(viser_nodes) == viser_count
+    # adding obstacles creates their nodes once; removing and adding again reuses them
+    app.request("add_obstacle")
+    app.tick()
+    grown = app.node_count
+    assert grown > count
+    for _ in range(5):
+        app.request("remove_obstacle")
+        app.tick()
+        app.request("add_obstacle")
+        app.tick()
+    assert app.node_count == grown
+    assert app.scene.nodes.nodes["/obstacles/2"].visible
+    app.request("remove_obstacle")
+    app.tick()
+    assert not app.scene.nodes.nodes["/obstacles/2"].visible
+
+
+def test_callbacks_in_any_order_leave_the_last_gui_value_applied(app):
+    g = app.gui
+    values = [(0.01 * k, -0.01 * k) for k in range(40)]
+    barrier = threading.Barrier(8)
+
+    def writer(chunk):
+        barrier.wait()
+        for v in chunk:
+            g.obs_velocity.value = v
+
+    threads = [threading.Thread(target=writer, args=(values[k::8],)) for k in range(8)]
+    for t in threads:
+        t.start()
+    while any(t.is_alive() for t in threads):
+        app.tick()
+    for t in threads:
+        t.join()
+    app.tick()
+    np.testing.assert_allclose(
+        app.sim.obstacles.velocities[app._selected_obstacle], g.obs_velocity.value
+    )
+
+
+def test_gizmo_drag_moves_the_obstacle_and_the_browser_keeps_the_gizmo_while_held(app):
+    handle = app.scene.nodes.nodes["/obstacles/0"]
+    start = np.array([2.0, 1.0, 0.0])
+    for phase, pos in (("start", start), ("update", start + np.array([0.5, 0.2, 0.0]))):
+        handle.position = pos
+        app._on_gizmo(0, SimpleNamespace(phase=phase, target=handle))
+        app.tick()
+        assert 0 in app.scene._dragging
+    np.testing.assert_allclose(app.sim.obstacles.positions[0], [2.5, 1.2])
+    app._on_gizmo(0, SimpleNamespace(phase="end", target=handle))
+    app.tick()
+    assert 0 not in app.scene._dragging
+    np.testing.assert_allclose(handle.position[:2], [2.5, 1.2])
+
+
+def test_recorded_steps_are_drawn_read_only_from_the_log(app):
+    drawn = {}
+    for k in range(8):
+        app.request("step")
+        app.tick()
+        if k == 3:
+            drawn = {name: v.copy() for name, v in app.scene.last_drawn.items()}
+            step = app.sim.log.n_steps
+    app.gui.time.value = step
+    app.tick()
+    assert app.view_step == step
+    for name in ("/horizons/0", "/horizons/2", "/obstacles/0", "/oca/0/0/line", "/vo/0/1/fill"):
+        np.testing.assert_allclose(app.scene.last_drawn[name], drawn[name], atol=1e-12)
+    positions = app.sim.obstacles.positions.copy()
+    app.move_obstacle(0, (0.0, 0.0))
+    app.tick()
+    assert app.message.startswith("Refused: the recorded run is read-only")
+    np.testing.assert_array_equal(app.sim.obstacles.positions, positions)
+    # the gizmo is put back where the recording has the obstacle
+    np.testing.assert_allclose(app.scene.last_drawn["/obstacles/0"], drawn["/obstacles/0"])
+    app.request("live")
+    app.tick()
+    assert app.view_step is None
+    app.move_obstacle(0, (0.0, 0.0))
+    app.tick()
+    np.testing.assert_allclose(app.sim.obstacles.positions[0], [0.0, 0.0])
+
+
+def test_play_advances_one_period_per_dt_over_speed_of_wall_time(app):
+    app.gui.speed.value = 2.0
+    app.tick(now=100.0)
+    app.request("play")
+    app.tick(now=100.0)
+    dt = app.sim.dt
+    app.tick(now=100.0 + 0.9 * dt / 2.0)
+    assert app.sim.log.n_steps == 0
+    app.tick(now=100.0 + 1.01 * dt / 2.0)
+    assert app.sim.log.n_steps == 1
+    app.request("pause")
+    app.tick(now=100.0 + 10 * dt)
+    assert app.sim.log.n_steps == 1
+
+
+def test_failed_solve_shows_its_fallback_in_the_readouts(app):
+    def fail(stage):
+        return QPSolution(
+            found=False, status="error: forced", solver="x", backend="direct", form="sparse"
+        )
+
+    for c in app.sim.controllers:
+        c.solver.solve = fail
+        c.settings = c.settings.with_changes(fallback_solvers=())
+    app.move_obstacle(0, app.sim.obstacles.positions[0] + 0.1)
+    assert app.tick()
+    kinds = {r.fallback for r in app.results}
+    assert kinds <= {"shifted_plan", "brake"}
+    assert any(f"**{k}**" in app.gui.readout.content for k in kinds)
+    app.request("step")
+    app.tick()
+    assert app.sim.log.n_steps == 1
+
+
+def test_exported_scenario_replays_the_edit_and_the_settings(app):
+    for _ in range(5):
+        app.request("step")
+        app.tick()
+    target = np.array([2.0, 2.0])
+    app.move_obstacle(0, target)
+    app.gui.tau.value = 3.0
+    app.tick()
+    exported = scenario_from_toml(app.export_scenario_toml(), "exported.toml")
+    assert exported.mpc == app.sim.settings
+    replay = Simulation(exported)
+    for _ in range(5):
+        replay.make_step()
+    np.testing.assert_allclose(replay.obstacles.positions[0], target, atol=1e-9)
+    np.testing.assert_allclose(replay.obstacles.positions[1], app.sim.obstacles.positions[1])
+
+
+def test_exported_log_loads_back_with_every_step(app):
+    for _ in range(4):
+        app.request("step")
+        app.tick()
+    app.request("add_obstacle")
+    app.tick()
+    app.request("step")
+    app.tick()
+    log = SimLog.load(io.BytesIO(app.export_log_npz()))
+    assert log.n_steps == 5
+    np.testing.assert_allclose(log.arrays()["times"], app.sim.log.records["times"])
+
+
+def test_uploads_bad_toml_refused_good_toml_loads_another_team(app):
+    app.request("upload", "broken.toml", b"[scenario\nname = ")
+    app.tick()
+    assert app.message.startswith("Refused")
+    assert app.scenario.name == SCENARIO
+    text = load_scenario("head_on").to_toml().encode()
+    app.request("upload", "head_on.toml", text)
+    app.tick()
+    assert app.message == ""
+    assert app.scenario.name == "head_on"
+    assert app.sim.n_robots == 1
+    assert not app.scene.nodes.nodes["/robots/1"].visible
+    assert app.gui.scenario.value == "head_on"
+
+
+def test_reset_restarts_from_the_edited_scenario(app):
+    for _ in range(4):
+        app.request("step")
+        app.tick()
+    app.move_obstacle(1, (3.0, 0.0))
+    app.tick()
+    v = app.sim.obstacles.velocities[1].copy()
+    app.request("reset")
+    app.tick()
+    assert app.sim.t == 0.0
+    np.testing.assert_allclose(app.sim.obstacles.positions[1], np.array([3.0, 0.0]) - 2.0 * v)
+
+
+# ------------------------------------------------------------------- serving and security
+
+
+def test_share_links_are_disabled(server):
+    assert server.request_share_url() is None
+
+
+def test_exposure_warning_only_for_hosts_beyond_this_machine():
+    assert exposure_warning("127.0.0.1", 8080) is None
+    assert exposure_warning("localhost", 8080) is None
+    text = exposure_warning("0.0.0.0", 8080)
+    assert "0.0.0.0:8080" in text
+    assert "no login" in text
+
+
+def test_run_viewer_refuses_a_bad_scenario_before_serving():
+    with pytest.raises(ScenarioError):
+        run_viewer("no_such_scenario", port=0, open_for=0.0)
+    with pytest.raises(ValueError, match="controller"):
+        run_viewer(SCENARIO, port=0, controller="nope", open_for=0.0)
+
+
+def test_cli_viewer_bad_scenario_is_one_line_and_exit_code_2(capsys):
+    assert cli_main(["viewer", "no_such_scenario", "--port", "0"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1
+    assert "no_such_scenario" in err[0]
+
+
+def test_run_viewer_serves_and_returns_zero_and_warns_when_exposed(capsys):
+    assert run_viewer(SCENARIO, host="127.0.0.2", port=0, open_for=0.2) == 0
+    captured = capsys.readouterr()
+    assert "WARNING" in captured.err
+    assert "http://127.0.0.2:" in captured.out

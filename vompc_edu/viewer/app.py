@@ -1,0 +1,1256 @@
+"""The interactive viewer: one `ViewerApp` per viser server, one session for every browser.
+
+Threads. viser runs GUI callbacks in a thread pool (possibly out of order) and gizmo
+callbacks on its event loop. Callbacks here only *record* what changed: the name of a GUI
+field, a queued action (a button press, an upload), the latest pose of a dragged gizmo.
+`ViewerApp.tick` is the one place that reads the recorded changes, validates them, edits
+the `Simulation`, re-solves every robot's QP and draws, inside `server.atomic()`. The loop
+thread of `run_viewer` calls `tick` at up to 60 Hz; tests call it directly.
+
+Values are read from the GUI when `tick` runs, not from the callback's event, so the order
+in which callbacks arrive does not matter. A value the viewer writes back to the GUI (a
+refused edit restored, the time slider following the run) fires that field's callback
+synchronously in the writing thread; a thread-local flag ignores those.
+
+Editing happens at the live end of the run. With the time slider on an earlier step the
+recorded run is shown read-only: edits there are refused with a message until the slider is
+back at the end ("Back to live").
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import math
+import threading
+import time
+from types import SimpleNamespace
+
+import numpy as np
+
+from vompc_edu.backends import UnknownSolverError, available_solvers, resolve_solver
+from vompc_edu.mpc import Obstacles
+from vompc_edu.scenario import (
+    ObstacleSpec,
+    Scenario,
+    ScenarioError,
+    list_scenarios,
+    load_scenario,
+    scenario_from_toml,
+)
+from vompc_edu.settings import BACKEND_NAMES, CostWeights
+from vompc_edu.sim import CONTROLLER_KINDS, SAMPLES_PER_PERIOD, SimLog, Simulation
+from vompc_edu.viewer.drawing import RobotOverlay, overlay_from_result
+from vompc_edu.viewer.scene import Frame, ViewerScene, ViewOptions, robot_color
+
+__all__ = ["ViewerApp"]
+
+FRAME_PERIOD = 1.0 / 60.0
+"""Target period of the loop while playing or dragging [s]."""
+PLOT_PERIOD = 0.5
+"""Wall time between live-plot updates while playing [s]."""
+TRAIL_PERIOD = 0.2
+"""Wall time between trail updates while playing [s]."""
+TRAIL_STEPS = 400
+"""Control steps of history drawn in a trail."""
+PLOT_POINTS = 600
+"""Most points sent per plot series."""
+MAX_SPEED_FACTOR = 50.0
+"""Largest accepted simulation speed [simulated s per wall s]."""
+MAX_OBSTACLES_GUI = 64
+"""Most obstacles the GUI lets a session hold."""
+PANEL_PX = 420.0
+"""Width of viser's GUI panel (`control_width="large"`) [px], kept clear by the camera."""
+
+_WEIGHT_FIELDS = ("position", "velocity", "formation", "input", "slack")
+_VIEW_FIELDS = (
+    "all_robots",
+    "show_robot_vo",
+    "show_vo",
+    "show_oca",
+    "show_later",
+    "show_horizons",
+    "show_trails",
+)
+_MPC_FIELDS = ("horizon", "tau", "backend", "solver", *(f"w_{w}" for w in _WEIGHT_FIELDS))
+_FIELD_ORDER = (
+    "scenario",
+    "controller",
+    "backend",
+    *_MPC_FIELDS,
+    "speed",
+    "time",
+    "robot",
+    "obstacle",
+    "obs_position",
+    "obs_velocity",
+    "obs_radius",
+    "scale",
+    *_VIEW_FIELDS,
+)
+
+
+class Refused(ValueError):
+    """An edit that the viewer did not apply; its message is shown in the GUI."""
+
+
+def _number(name: str, value, *, positive: bool = False, maximum: float | None = None) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+        raise Refused(f"{name} must be a number, got {value!r}")
+    value = float(value)
+    if not math.isfinite(value):
+        raise Refused(f"{name} must be finite, got {value!r}")
+    if positive and value <= 0:
+        raise Refused(f"{name} must be positive, got {value!r}")
+    if maximum is not None and value > maximum:
+        raise Refused(f"{name} must be at most {maximum:g}, got {value!r}")
+    return value
+
+
+def _short(exc: BaseException, source: str | None = None) -> str:
+    """One line of an exception's message, without a leading `source: `."""
+    text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+    if source and text.startswith(f"{source}: "):
+        text = text[len(source) + 2 :]
+    return text
+
+
+class ViewerApp:
+    """The viewer's state, GUI and scene on one viser server.
+
+    Parameters
+    ----------
+    server
+        A `viser.ViserServer` (see `vompc_edu.viewer.make_server` for safe defaults).
+    scenario
+        A `vompc_edu.scenario.Scenario` or the name or path of one.
+    controller
+        One of `vompc_edu.sim.CONTROLLER_KINDS`.
+    simulation
+        An already built `Simulation` of `scenario` (skips building a second one).
+    """
+
+    def __init__(
+        self,
+        server,
+        scenario: Scenario | str = "paper_obstacles",
+        controller: str = "vompc",
+        *,
+        simulation: Simulation | None = None,
+    ) -> None:
+        if isinstance(scenario, str):
+            scenario = load_scenario(scenario)
+        if controller not in CONTROLLER_KINDS:
+            raise ValueError(
+                f"controller must be one of {', '.join(CONTROLLER_KINDS)}, got {controller!r}"
+            )
+        self.server = server
+        self.wake = threading.Event()
+        """Set by every callback so the loop thread ticks at once."""
+        self._state_lock = threading.RLock()
+        self._inbox_lock = threading.Lock()
+        self._fields: dict[str, object] = {}
+        self._actions: list[tuple] = []
+        self._drags: dict[int, tuple[float, float]] = {}
+        self._local = threading.local()
+        self.options = ViewOptions()
+        self.message = ""
+        """The last refusal or error shown to the user ("" when none)."""
+        self.playing = False
+        self.speed = 1.0
+        self.last_solve_time = 0.0
+        """Wall time of the last re-solve of every robot [s]."""
+        self.last_render_time = 0.0
+        """Wall time of the last scene update [s]."""
+        self.frame: Frame | None = None
+        """The frame drawn last."""
+        self.last_download: tuple[str, bytes] | None = None
+        """Name and content of the last file offered for download."""
+        self._selected_obstacle = 0
+        self._view_k: int | None = None
+        self._accum = 0.0
+        self._last_tick: float | None = None
+        self._last_plot = -math.inf
+        self._last_trail = -math.inf
+        self._plots_dirty = True
+        self._editor_dirty = True
+        self._scene = ViewerScene(server)
+        self._scene.obstacle_gizmo_callback = self._on_gizmo
+        self._build_gui()
+        self._load(scenario, controller, simulation=simulation)
+        server.on_client_connect(self._on_client_connect)
+        self.tick()
+
+    # =================================================================== public API
+    @property
+    def scene(self) -> ViewerScene:
+        """The drawn scene (node registry and last drawn geometry)."""
+        return self._scene
+
+    @property
+    def node_count(self) -> int:
+        """Number of scene nodes created so far (never shrinks, grows only to a high mark)."""
+        return len(self._scene.nodes)
+
+    @property
+    def view_step(self) -> int | None:
+        """Step shown by the time slider, or `None` at the live end of the run."""
+        return self._view_k
+
+    def move_obstacle(self, j: int, position) -> None:
+        """Move obstacle `j` to `position` [m]: what dragging its gizmo does."""
+        xy = np.asarray(position, dtype=float).reshape(2)
+        with self._inbox_lock:
+            self._drags[int(j)] = (float(xy[0]), float(xy[1]))
+        self.wake.set()
+
+    def request(self, action: str, *args, client=None) -> None:
+        """Queue an action for the next `tick`, as a button does.
+
+        Actions: `"play"`, `"pause"`, `"toggle_play"`, `"step"`, `"reset"`, `"live"`,
+        `"scrub", k`, `"add_obstacle"`, `"remove_obstacle"`, `"export_toml"`,
+        `"export_log"`, `"upload", name, content`, `"load", scenario_name`.
+        """
+        with self._inbox_lock:
+            self._actions.append((action, args, client))
+        self.wake.set()
+
+    def tick(self, now: float | None = None) -> bool:
+        """Apply pending edits, advance when playing, re-solve if needed, draw. Never raises.
+
+        Returns whether the scene was redrawn.
+        """
+        now = time.perf_counter() if now is None else float(now)
+        with self._state_lock:
+            try:
+                return self._tick(now)
+            except Exception as exc:  # the server keeps running whatever happens
+                self.playing = False
+                self._show_message(f"error: {_short(exc)}")
+                self._write(self.gui.play, label="Play")
+                return False
+
+    def export_scenario_toml(self) -> str:
+        """The scenario as edited, as TOML (see `edited_scenario`)."""
+        with self._state_lock:
+            return self.edited_scenario().to_toml()
+
+    def export_log_npz(self) -> bytes:
+        """The run log as `.npz` bytes (`SimLog.load` reads it back)."""
+        with self._state_lock:
+            buffer = io.BytesIO()
+            _uniform_log(self.sim.log).save(buffer)
+            return buffer.getvalue()
+
+    def edited_scenario(self) -> Scenario:
+        r"""The loaded scenario with the current settings and obstacles.
+
+        An obstacle edited at time $t$ at position $p(t)$ with velocity $v$ is written with
+        the start position $p(0) = p(t) - v\,t$, so the exported scenario replays the edit.
+        """
+        sim = self.sim
+        obs = sim.obstacles
+        t = sim.t
+        specs = [
+            ObstacleSpec(
+                name=self._obstacle_names[j],
+                position=obs.positions[j] - t * obs.velocities[j],
+                velocity=obs.velocities[j],
+                radius=float(obs.radii[j]),
+            )
+            for j in range(len(obs))
+        ]
+        return self.scenario.replace(mpc=sim.settings, obstacles=tuple(specs))
+
+    # ====================================================================== GUI
+    def _build_gui(self) -> None:
+        gui = self.server.gui
+        g = SimpleNamespace()
+        self.gui = g
+        g.message = gui.add_markdown("", visible=False)
+        with gui.add_folder("Run"):
+            g.play = gui.add_button("Play", hint="Play or pause the closed loop")
+            g.step = gui.add_button("Step", hint="One control period")
+            g.reset = gui.add_button("Reset", hint="Back to t = 0 with the scenario as edited")
+            g.speed = gui.add_slider("Speed [×]", min=0.25, max=20.0, step=0.25, initial_value=1.0)
+            g.time = gui.add_slider("Step k", min=0, max=1, step=1, initial_value=0)
+            g.live = gui.add_button("Back to live", hint="Show the end of the run again")
+            g.status = gui.add_markdown("")
+        with gui.add_folder("View"):
+            g.robot = gui.add_dropdown("Robot", options=("-",))
+            g.all_robots = gui.add_checkbox("Overlays of all robots", False)
+            g.show_vo = gui.add_checkbox("VO cones", True)
+            g.show_robot_vo = gui.add_checkbox("Robot-robot VOs", False)
+            g.show_oca = gui.add_checkbox("OCA half-planes", True)
+            g.show_later = gui.add_checkbox("Later horizon steps", True)
+            g.show_horizons = gui.add_checkbox("Predicted horizons", True)
+            g.show_trails = gui.add_checkbox("Trails", True)
+            g.scale = gui.add_number("Scale [m per m/s]", 4.0, step=0.5)
+        with gui.add_folder("Obstacles"):
+            g.obstacle = gui.add_dropdown("Obstacle", options=("-",))
+            g.obs_position = gui.add_vector2("Position [m]", (0.0, 0.0), step=0.1)
+            g.obs_velocity = gui.add_vector2("Velocity [m/s]", (0.0, 0.0), step=0.05)
+            g.obs_radius = gui.add_number("Radius [m]", 0.35, step=0.05)
+            g.add_obstacle = gui.add_button("Add obstacle")
+            g.remove_obstacle = gui.add_button("Remove obstacle")
+        with gui.add_folder("MPC"):
+            g.controller = gui.add_dropdown("Controller", options=CONTROLLER_KINDS)
+            g.horizon = gui.add_number("Horizon N", 20, step=1)
+            g.tau = gui.add_number("VO horizon tau [s]", 5.0, step=0.5)
+            for w in _WEIGHT_FIELDS:
+                default = getattr(CostWeights(), w)
+                setattr(g, f"w_{w}", gui.add_number(f"Weight {w}", float(default)))
+            backends = tuple(b for b in BACKEND_NAMES if available_solvers(b))
+            g.backend = gui.add_dropdown("Backend", options=backends or ("direct",))
+            g.solver = gui.add_dropdown("Solver", options=("auto",))
+        with gui.add_folder("Scenario"):
+            names = tuple(name for name, _ in list_scenarios())
+            g.scenario = gui.add_dropdown("Scenario", options=names or ("-",))
+            g.upload = gui.add_upload_button("Upload TOML", mime_type=".toml")
+            g.export_toml = gui.add_button("Export scenario (.toml)")
+            g.export_log = gui.add_button("Export run log (.npz)")
+        with gui.add_folder("Readouts"):
+            g.readout = gui.add_markdown("")
+        self._plots_folder = gui.add_folder("Live plots", expand_by_default=False)
+        self._plot_names: tuple[str, ...] | None = None
+        g.plots = {}
+        for key in _FIELD_ORDER:
+            handle = getattr(g, key)
+            handle.on_update(lambda event, _key=key: self._on_field(_key, event))
+        for key, action in (
+            ("play", "toggle_play"),
+            ("step", "step"),
+            ("reset", "reset"),
+            ("live", "live"),
+            ("add_obstacle", "add_obstacle"),
+            ("remove_obstacle", "remove_obstacle"),
+            ("export_toml", "export_toml"),
+            ("export_log", "export_log"),
+        ):
+            getattr(g, key).on_click(lambda event, _a=action: self.request(_a, client=event.client))
+        g.upload.on_upload(self._on_upload)
+
+    def _make_plots(self) -> None:
+        """One uPlot per quantity, one series per robot (re-made when the team changes)."""
+        import viser.uplot as uplot
+
+        g = self.gui
+        names = tuple(r.name for r in self.scenario.robots)
+        if names == self._plot_names:
+            self._plots_dirty = True
+            return
+        self._plot_names = names
+        for handle in g.plots.values():
+            handle.remove()
+        g.plots = {}
+        n = self.sim.n_robots
+        x = np.zeros(2)
+        with self._plots_folder:
+            for key, title in (
+                ("tracking", "tracking error |p - (p_r + d)| [m]"),
+                ("clearance", "clearance to the nearest obstacle or robot [m]"),
+                ("input", "largest input component |tau| [N]"),
+            ):
+                series = [uplot.Series(label="t [s]")]
+                for i in range(n):
+                    r, gg, b = robot_color(i)
+                    series.append(
+                        uplot.Series(
+                            label=self.scenario.robots[i].name,
+                            stroke=f"rgb({r},{gg},{b})",
+                            width=1.5,
+                        )
+                    )
+                g.plots[key] = self.server.gui.add_uplot(
+                    data=tuple([x] + [np.zeros(2)] * n),
+                    series=tuple(series),
+                    title=title,
+                    aspect=1.8,
+                )
+        self._plots_dirty = True
+
+    # ------------------------------------------------------------------ callbacks
+    def _on_field(self, key: str, event) -> None:
+        if getattr(self._local, "writing", False):
+            return
+        with self._inbox_lock:
+            self._fields[key] = getattr(event, "client", None)
+        self.wake.set()
+
+    def _on_upload(self, event) -> None:
+        upload = event.target.value
+        self.request("upload", upload.name, bytes(upload.content), client=event.client)
+
+    def _on_gizmo(self, j: int, event) -> None:
+        phase = getattr(event, "phase", "update")
+        pos = np.asarray(event.target.position, dtype=float)
+        with self._inbox_lock:
+            self._drags[j] = (float(pos[0]), float(pos[1]))
+            self._scene.set_dragging(j, phase != "end")
+        self.wake.set()
+
+    def _on_client_connect(self, client) -> None:
+        position, look_at = self.camera_pose(client)
+        client.camera.position = position
+        client.camera.look_at = look_at
+
+    def camera_pose(
+        self, client=None, bounds: tuple[float, float, float, float] | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Top-down camera `(position, look_at)` [m] fitting `bounds` beside the GUI panel.
+
+        `bounds` `(xmin, ymin, xmax, ymax)` defaults to the scenario: the robots' start,
+        the obstacles' start and the leader's whole path. The camera looks straight down
+        from a point a hair south of the target, so +x is right and +y up on screen.
+        """
+        xmin, ymin, xmax, ymax = self.scenario_bounds() if bounds is None else bounds
+        width_px, height_px, fov = 1280.0, 800.0, 75.0 * math.pi / 180
+        if client is not None:
+            with contextlib.suppress(AttributeError, TypeError, ValueError):
+                cam = client.camera
+                if cam.image_width and cam.image_height:
+                    width_px, height_px = float(cam.image_width), float(cam.image_height)
+                fov = float(cam.fov)
+        panel_px = min(PANEL_PX, 0.45 * width_px)
+        free_px = max(width_px - panel_px, 0.3 * width_px)
+        tan_half = math.tan(fov / 2)
+        # pixels per metre at altitude a: (height_px / 2) / (a tan(fov / 2))
+        altitude = max(
+            (xmax - xmin) * (height_px / 2) / (tan_half * free_px),
+            (ymax - ymin) * (height_px / 2) / (tan_half * 0.92 * height_px),
+            1.0,
+        )
+        px_per_m = (height_px / 2) / (altitude * tan_half)
+        cx = (xmin + xmax) / 2 + (panel_px / 2) / px_per_m
+        cy = (ymin + ymax) / 2
+        return np.array([cx, cy - 1e-3 * altitude, altitude]), np.array([cx, cy, 0.0])
+
+    def scenario_bounds(self, margin: float = 1.0) -> tuple[float, float, float, float]:
+        """`(xmin, ymin, xmax, ymax)` [m] of the robots' and obstacles' start and the path."""
+        sc = self.scenario
+        pts = [np.array([r.position for r in sc.robots], dtype=float).reshape(-1, 2)]
+        pts.append(np.asarray(self._leader_path, dtype=float).reshape(-1, 2))
+        if sc.obstacles:
+            pts.append(np.array([o.position for o in sc.obstacles], dtype=float))
+        allp = np.concatenate(pts)
+        lo, hi = allp.min(axis=0) - margin, allp.max(axis=0) + margin
+        return float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])
+
+    # ------------------------------------------------------------- GUI writing
+    def _write(self, handle, **props) -> None:
+        """Assign GUI properties without treating the change as a user edit."""
+        self._local.writing = True
+        try:
+            for key, value in props.items():
+                try:
+                    if _same_value(getattr(handle, key), value):
+                        continue
+                except (AttributeError, TypeError, ValueError):
+                    pass
+                setattr(handle, key, value)
+        finally:
+            self._local.writing = False
+
+    def _show_message(self, text: str) -> None:
+        self.message = text
+        g = self.gui
+        if text:
+            self._write(g.message, content=f"**{text}**", visible=True)
+        else:
+            self._write(g.message, visible=False)
+
+    def _refuse(self, text: str, client=None) -> None:
+        self._show_message(f"Refused: {text}")
+        if client is not None:
+            # a closed connection must not stop the loop
+            with contextlib.suppress(Exception):
+                client.add_notification("Refused", text, auto_close_seconds=6.0, color="red")
+
+    # ===================================================================== loading
+    def _load(self, scenario: Scenario, controller: str, *, simulation=None) -> None:
+        sim = simulation if simulation is not None else Simulation(scenario, controller)
+        self.sim = sim
+        self.scenario = scenario
+        self.controller = controller
+        self._obstacle_names = [o.name for o in scenario.obstacles]
+        self._names_at: list[tuple[str, ...]] = [tuple(self._obstacle_names)]
+        self._history: list[list[RobotOverlay]] = []
+        self._series = _Series(sim.n_robots)
+        self._collided: set[tuple[str, int, str]] = set()
+        self._collision_counts: list[int] = [0]
+        self._view_k = None
+        self.playing = False
+        self._accum = 0.0
+        self._selected_obstacle = 0
+        self.options.selected = min(self.options.selected, sim.n_robots - 1)
+        self._leader_times = np.arange(0.0, scenario.duration + 1e-9, 0.25)
+        self._leader_path = np.asarray(scenario.leader.position(self._leader_times), dtype=float)
+        self._links = sorted(
+            {
+                tuple(sorted((i, j)))
+                for i in range(sim.n_robots)
+                for j in sim.formation.neighbours(i)
+            }
+        )
+        position, look_at = self.camera_pose()
+        self.server.initial_camera.position = position
+        self.server.initial_camera.look_at = look_at
+        self._solve_current()
+        self._sync_gui_to_state()
+        self._make_plots()
+        self._dirty = True
+        self._editor_dirty = True
+        self._scene._grid_extent = None
+
+    def _sync_gui_to_state(self) -> None:
+        g = self.gui
+        names = tuple(r.name for r in self.scenario.robots)
+        self._write(g.robot, options=names)
+        self._write(g.robot, value=names[self.options.selected])
+        self._write(g.controller, value=self.controller)
+        packaged = tuple(name for name, _ in list_scenarios())
+        if self.scenario.name in packaged:
+            self._write(g.scenario, options=packaged)
+            self._write(g.scenario, value=self.scenario.name)
+        else:
+            label = f"{self.scenario.name} (uploaded)"
+            self._write(g.scenario, options=(*packaged, label))
+            self._write(g.scenario, value=label)
+        self._sync_mpc_gui()
+        self._sync_obstacle_options()
+
+    def _sync_mpc_gui(self) -> None:
+        g, s = self.gui, self.sim.settings
+        self._write(g.horizon, value=int(s.horizon))
+        self._write(g.tau, value=float(s.tau))
+        for w in _WEIGHT_FIELDS:
+            self._write(getattr(g, f"w_{w}"), value=float(getattr(s.weights, w)))
+        if s.backend in g.backend.options:
+            self._write(g.backend, value=s.backend)
+        solvers = ("auto", *available_solvers(s.backend))
+        self._write(g.solver, options=solvers)
+        self._write(g.solver, value=s.solver if s.solver in solvers else "auto")
+
+    def _sync_obstacle_options(self) -> None:
+        g = self.gui
+        names = tuple(self._obstacle_names) or ("-",)
+        self._selected_obstacle = min(
+            self._selected_obstacle, max(len(self._obstacle_names) - 1, 0)
+        )
+        self._write(g.obstacle, options=names)
+        self._write(g.obstacle, value=names[self._selected_obstacle])
+        has = bool(self._obstacle_names)
+        for h in (g.obs_position, g.obs_velocity, g.obs_radius, g.remove_obstacle):
+            self._write(h, disabled=not has)
+        self._editor_dirty = True
+
+    def _sync_obstacle_editor(self) -> None:
+        """Show the selected obstacle of the drawn frame in the editor fields."""
+        g = self.gui
+        frame = self.frame
+        j = self._selected_obstacle
+        if frame is None or j >= frame.n_obstacles:
+            return
+        with self._inbox_lock:
+            pending = set(self._fields)
+        p = frame.obstacle_positions[j]
+        v = frame.obstacle_velocities[j]
+        if "obs_position" not in pending:
+            self._write(g.obs_position, value=(round(float(p[0]), 4), round(float(p[1]), 4)))
+        if "obs_velocity" not in pending:
+            self._write(g.obs_velocity, value=(round(float(v[0]), 4), round(float(v[1]), 4)))
+        if "obs_radius" not in pending:
+            self._write(g.obs_radius, value=round(float(frame.obstacle_radii[j]), 4))
+        self._editor_dirty = False
+
+    # ====================================================================== tick
+    def _tick(self, now: float) -> bool:
+        with self._inbox_lock:
+            actions, self._actions = self._actions, []
+            fields_, self._fields = self._fields, {}
+            drags, self._drags = self._drags, {}
+        for action, args, client in actions:
+            self._do_action(action, args, client)
+        for key in _FIELD_ORDER:
+            if key in fields_:
+                self._apply_field(key, fields_[key])
+        for j, xy in drags.items():
+            self._edit_obstacle(j, position=xy, from_gizmo=True)
+        if self.playing:
+            self._advance(now)
+        self._last_tick = now
+        if self._needs_solve and self._view_k is None:
+            self._solve_current()
+        drew = False
+        if self._dirty:
+            self.render(now)
+            drew = True
+        if self._plots_dirty and (not self.playing or now - self._last_plot >= PLOT_PERIOD):
+            self._update_plots()
+            self._last_plot = now
+        return drew
+
+    def _advance(self, now: float) -> None:
+        last = self._last_tick if self._last_tick is not None else now
+        self._accum += min(max(now - last, 0.0), 0.25) * self.speed
+        dt = self.sim.dt
+        if self._accum < dt:
+            return
+        self._accum -= dt
+        self._accum = min(self._accum, dt)  # never queue up more than one period
+        self._step_once()
+
+    def _step_once(self) -> None:
+        if self._view_k is not None:
+            # playing back the recording
+            self._view_k += 1
+            if self._view_k >= self.sim.log.n_steps:
+                self._view_k = None
+            self._dirty = True
+            self._plots_dirty = True
+            self._editor_dirty = True
+            return
+        sim = self.sim
+        if self._needs_solve:
+            self._solve_current()
+        before = sim.obstacles
+        t_before = sim.t
+        sim.make_step(self.results)
+        self._history.append(self._current)
+        self._names_at.append(tuple(self._obstacle_names))
+        self._record_collisions(before)
+        self._series.record_step(sim, sim.log.n_steps - 1)
+        self._needs_solve = True
+        self._dirty = True
+        self._plots_dirty = True
+        self._editor_dirty = True
+        end = self.scenario.duration
+        if self.playing and t_before < end - 1e-9 <= sim.t:
+            self.playing = False
+            self._write(self.gui.play, label="Play")
+            self._show_message(f"End of the scenario ({end:g} s): Play continues the run.")
+
+    def _solve_current(self) -> None:
+        t0 = time.perf_counter()
+        results = self.sim.solve()
+        self.last_solve_time = time.perf_counter() - t0
+        self.results = results
+        self._current = [overlay_from_result(r, self.sim.model) for r in results]
+        self._needs_solve = False
+        self._dirty = True
+        self._plots_dirty = True
+
+    # ------------------------------------------------------------------ actions
+    def _do_action(self, action: str, args: tuple, client) -> None:
+        g = self.gui
+        if action in ("play", "toggle_play", "pause"):
+            play = (not self.playing) if action == "toggle_play" else action == "play"
+            self.playing = play
+            self._accum = 0.0
+            self._write(g.play, label="Pause" if play else "Play")
+            if play and self.message.startswith("End of the scenario"):
+                self._show_message("")
+            self._dirty = True
+        elif action == "step":
+            self.playing = False
+            self._write(g.play, label="Play")
+            self._step_once()
+        elif action == "reset":
+            self._reset(client)
+        elif action == "live":
+            self._scrub(None)
+        elif action == "scrub":
+            self._scrub(int(args[0]))
+        elif action == "add_obstacle":
+            self._add_obstacle(client)
+        elif action == "remove_obstacle":
+            self._remove_obstacle(client)
+        elif action == "export_toml":
+            name = f"{self.scenario.name}_edited.toml"
+            self._offer(name, self.edited_scenario().to_toml().encode(), client)
+        elif action == "export_log":
+            buffer = io.BytesIO()
+            try:
+                _uniform_log(self.sim.log).save(buffer)
+            except ValueError as exc:
+                self._refuse(f"cannot export the log: {_short(exc)}", client)
+                return
+            self._offer(
+                f"{self.scenario.name}_{self.controller}_log.npz", buffer.getvalue(), client
+            )
+        elif action == "upload":
+            self._upload(args[0], args[1], client)
+        elif action == "load":
+            self._load_named(str(args[0]), client)
+        else:
+            raise ValueError(f"unknown action {action!r}")
+
+    def _offer(self, name: str, content: bytes, client) -> None:
+        self.last_download = (name, content)
+        if client is not None:
+            client.send_file_download(name, content, save_immediately=True)
+
+    def _reset(self, client=None) -> None:
+        try:
+            edited = self.edited_scenario()
+            sim = Simulation(edited, self.controller)
+        except ValueError as exc:
+            self._refuse(f"cannot reset: {_short(exc)}", client)
+            return
+        self._load(edited, self.controller, simulation=sim)
+        self._show_message("")
+
+    def _scrub(self, k: int | None) -> None:
+        n_steps = self.sim.log.n_steps
+        if k is None or k >= n_steps:
+            self._view_k = None
+        else:
+            self._view_k = max(int(k), 0)
+        self._dirty = True
+        self._plots_dirty = True
+        self._editor_dirty = True
+        if self._view_k is None and self.message.startswith("Refused: the recorded run"):
+            self._show_message("")
+
+    def _read_only(self, client) -> bool:
+        if self._view_k is None:
+            return False
+        self._refuse(
+            f"the recorded run is read-only (showing step {self._view_k}); press "
+            "'Back to live' or move the time slider to the end to edit",
+            client,
+        )
+        self._editor_dirty = True
+        self._dirty = True
+        return True
+
+    def _upload(self, name: str, content: bytes, client) -> None:
+        try:
+            scenario = scenario_from_toml(content, name or "<upload>")
+            sim = Simulation(scenario, self.controller)
+        except (ScenarioError, ValueError) as exc:
+            self._refuse(_short(exc), client)
+            return
+        self._load(scenario, self.controller, simulation=sim)
+        self._show_message("")
+
+    def _load_named(self, name: str, client) -> None:
+        if name.endswith("(uploaded)"):
+            return
+        try:
+            scenario = load_scenario(name)
+            sim = Simulation(scenario, self.controller)
+        except (ScenarioError, ValueError) as exc:
+            self._refuse(_short(exc), client)
+            self._write(self.gui.scenario, value=self.gui.scenario.options[0])
+            return
+        self._load(scenario, self.controller, simulation=sim)
+        self._show_message("")
+
+    # ------------------------------------------------------------------- fields
+    def _apply_field(self, key: str, client) -> None:
+        g = self.gui
+        if key == "speed":
+            try:
+                self.speed = _number(
+                    "speed", g.speed.value, positive=True, maximum=MAX_SPEED_FACTOR
+                )
+            except Refused as exc:
+                self._refuse(str(exc), client)
+                self._write(g.speed, value=self.speed)
+        elif key == "time":
+            value = g.time.value
+            if not isinstance(value, (int, float)) or not math.isfinite(value):
+                self._refuse(f"step must be a number, got {value!r}", client)
+                self._dirty = True
+                return
+            self._scrub(int(value))
+        elif key == "robot":
+            names = [r.name for r in self.scenario.robots]
+            if g.robot.value in names:
+                self.options.selected = names.index(g.robot.value)
+                self._dirty = True
+        elif key == "obstacle":
+            if g.obstacle.value in self._obstacle_names:
+                self._selected_obstacle = self._obstacle_names.index(g.obstacle.value)
+                self._editor_dirty = True
+                self._dirty = True
+        elif key in ("obs_position", "obs_velocity", "obs_radius"):
+            j = self._selected_obstacle
+            value = getattr(g, key).value
+            kw = {key[4:]: value}
+            self._edit_obstacle(j, client=client, **kw)
+        elif key == "scale":
+            try:
+                self.options.scale = _number("scale", g.scale.value, positive=True, maximum=100.0)
+                self._dirty = True
+            except Refused as exc:
+                self._refuse(str(exc), client)
+                self._write(g.scale, value=self.options.scale)
+        elif key in _VIEW_FIELDS:
+            setattr(self.options, key, bool(getattr(g, key).value))
+            self._dirty = True
+        elif key in _MPC_FIELDS:
+            self._edit_settings(key, client)
+        elif key == "controller":
+            self._change_controller(str(g.controller.value), client)
+        elif key == "scenario" and g.scenario.value != self.scenario.name:
+            self._load_named(str(g.scenario.value), client)
+
+    def _edit_obstacle(
+        self,
+        j: int,
+        *,
+        position=None,
+        velocity=None,
+        radius=None,
+        client=None,
+        from_gizmo: bool = False,
+    ) -> bool:
+        sim = self.sim
+        obs = sim.obstacles
+        if self._read_only(client):
+            return False
+        if not 0 <= j < len(obs):
+            self._refuse(f"there is no obstacle {j}", client)
+            return False
+        p = obs.positions[j] if position is None else position
+        v = obs.velocities[j] if velocity is None else velocity
+        r = obs.radii[j] if radius is None else radius
+        try:
+            spec = ObstacleSpec(name=self._obstacle_names[j], position=p, velocity=v, radius=r)
+        except (ValueError, TypeError) as exc:
+            self._refuse(f"{self._obstacle_names[j]}: {_short(exc)}", client)
+            self._editor_dirty = True
+            self._dirty = True
+            return False
+        positions = obs.positions.copy()
+        velocities = obs.velocities.copy()
+        radii = obs.radii.copy()
+        positions[j], velocities[j], radii[j] = spec.position, spec.velocity, spec.radius
+        if (
+            np.array_equal(positions, obs.positions)
+            and np.array_equal(velocities, obs.velocities)
+            and np.array_equal(radii, obs.radii)
+        ):
+            return True
+        sim.set_obstacles(Obstacles(positions, velocities, radii))
+        self._needs_solve = True
+        self._dirty = True
+        if not from_gizmo or j == self._selected_obstacle:
+            self._editor_dirty = True
+        if self.message.startswith("Refused"):
+            self._show_message("")
+        return True
+
+    def _add_obstacle(self, client) -> None:
+        if self._read_only(client):
+            return
+        sim = self.sim
+        obs = sim.obstacles
+        if len(obs) >= MAX_OBSTACLES_GUI:
+            self._refuse(f"at most {MAX_OBSTACLES_GUI} obstacles", client)
+            return
+        i = self.options.selected
+        p_robot = sim.model.position(sim.states[i])
+        v_robot = sim.model.world_velocity(sim.states[i])
+        speed = float(np.hypot(*v_robot))
+        ahead = v_robot / speed if speed > 1e-3 else np.array([1.0, 0.0])
+        position = p_robot + 3.0 * ahead
+        k = len(self._obstacle_names) + 1
+        while f"obstacle{k}" in self._obstacle_names:
+            k += 1
+        name = f"obstacle{k}"
+        self._obstacle_names.append(name)
+        sim.set_obstacles(
+            Obstacles(
+                np.vstack([obs.positions, position[None]]),
+                np.vstack([obs.velocities, np.zeros((1, 2))]),
+                np.concatenate([obs.radii, [0.35]]),
+            )
+        )
+        self._names_at[-1] = tuple(self._obstacle_names)
+        self._selected_obstacle = len(self._obstacle_names) - 1
+        self._sync_obstacle_options()
+        self._needs_solve = True
+        self._dirty = True
+
+    def _remove_obstacle(self, client) -> None:
+        if self._read_only(client):
+            return
+        sim = self.sim
+        obs = sim.obstacles
+        j = self._selected_obstacle
+        if not 0 <= j < len(obs):
+            self._refuse("there is no obstacle to remove", client)
+            return
+        keep = np.arange(len(obs)) != j
+        del self._obstacle_names[j]
+        sim.set_obstacles(Obstacles(obs.positions[keep], obs.velocities[keep], obs.radii[keep]))
+        self._names_at[-1] = tuple(self._obstacle_names)
+        self._selected_obstacle = max(0, min(j, len(self._obstacle_names) - 1))
+        self._sync_obstacle_options()
+        self._needs_solve = True
+        self._dirty = True
+
+    def _edit_settings(self, key: str, client) -> None:
+        g, sim = self.gui, self.sim
+        old = sim.settings
+        if key == "backend":
+            solvers = ("auto", *available_solvers(str(g.backend.value)))
+            self._write(g.solver, options=solvers)
+            if g.solver.value not in solvers:
+                self._write(g.solver, value="auto")
+        changes = {
+            "horizon": g.horizon.value,
+            "tau": g.tau.value,
+            "backend": str(g.backend.value),
+            "solver": str(g.solver.value),
+            "weights": {w: getattr(g, f"w_{w}").value for w in _WEIGHT_FIELDS},
+        }
+        try:
+            horizon = changes["horizon"]
+            if isinstance(horizon, float):
+                if not math.isfinite(horizon) or horizon != int(horizon):
+                    raise Refused(f"horizon must be a positive integer, got {horizon!r}")
+                changes["horizon"] = int(horizon)
+            for w, value in changes["weights"].items():
+                _number(f"weight {w}", value)
+            _number("tau", changes["tau"])
+            new = self.scenario.with_mpc(**changes).mpc
+            if new == old:
+                return
+            if sim.kind != "orca":
+                resolve_solver(new.backend, new.solver, sim.controllers[0].structure)
+            sim.set_settings(new)
+        except (Refused, ScenarioError, UnknownSolverError, ValueError, TypeError) as exc:
+            with contextlib.suppress(Exception):  # restoring must not raise here
+                sim.set_settings(old)
+            self._refuse(_short(exc, self.scenario.source), client)
+            self._sync_mpc_gui()
+            return
+        self._needs_solve = True
+        self._dirty = True
+        if self.message.startswith("Refused"):
+            self._show_message("")
+
+    def _change_controller(self, kind: str, client) -> None:
+        if kind == self.controller:
+            return
+        try:
+            edited = self.edited_scenario()
+            sim = Simulation(edited, kind)
+        except ValueError as exc:
+            self._refuse(_short(exc), client)
+            self._write(self.gui.controller, value=self.controller)
+            return
+        self._load(edited, kind, simulation=sim)
+        self._show_message(f"Controller {kind}: the run restarted at t = 0.")
+
+    # ================================================================== drawing
+    def current_frame(self) -> Frame:
+        """The frame to draw: the live step, or the recorded step of the time slider."""
+        sim = self.sim
+        rec = sim.log.records
+        model = sim.model
+        live = self._view_k is None
+        k = sim.log.n_steps if live else self._view_k
+        states = np.asarray(rec["states"][k], dtype=float)
+        if live:
+            predictions = np.stack([np.asarray(r.states)[:, :2] for r in self.results])
+            overlays: list[RobotOverlay | None] = list(self._current)
+            obstacle_names = tuple(self._obstacle_names)
+        else:
+            predictions = np.asarray(rec["predictions"][k], dtype=float)[:, :, :2]
+            overlays = list(self._history[k])
+            obstacle_names = self._names_at[k]
+        positions = np.asarray(rec["obstacle_positions"][k], dtype=float).reshape(-1, 2)
+        present = np.all(np.isfinite(positions), axis=1)
+        vel = np.asarray(rec["obstacle_velocities"][k], dtype=float).reshape(-1, 2)
+        radii = np.asarray(rec["obstacle_radii"][k], dtype=float).reshape(-1)
+        m = min(len(obstacle_names), int(np.count_nonzero(present)))
+        robot_trails, obstacle_trails = self._trails(k, obstacle_names[:m])
+        return Frame(
+            step=k,
+            t=float(rec["times"][k]),
+            live=live,
+            names=tuple(r.name for r in self.scenario.robots),
+            positions=model.position(states),
+            headings=np.asarray(model.heading(states), dtype=float).reshape(-1),
+            velocities=model.world_velocity(states),
+            radii=sim.radii,
+            safety_radii=sim.safety_radii,
+            predictions=predictions,
+            slots=np.asarray(rec["slots"][k], dtype=float),
+            leader=np.asarray(rec["leader"][k], dtype=float),
+            links=self._links,
+            obstacle_names=tuple(obstacle_names[:m]),
+            obstacle_positions=positions[:m],
+            obstacle_velocities=vel[:m],
+            obstacle_radii=radii[:m],
+            overlays=overlays,
+            tau=float(sim.settings.tau),
+            vmax=float(sim.model.max_speed()),
+            leader_path=self._leader_path,
+            robot_trails=robot_trails,
+            obstacle_trails=obstacle_trails,
+        )
+
+    def _trails(self, k: int, names: tuple[str, ...]):
+        rec = self.sim.log.records
+        first = max(0, k - TRAIL_STEPS)
+        samples = rec["sample_positions"][first * SAMPLES_PER_PERIOD : k * SAMPLES_PER_PERIOD + 1]
+        robot = np.asarray(samples, dtype=float).reshape(-1, self.sim.n_robots, 2)
+        obstacle = []
+        dt = self.sim.dt
+        for name in names:
+            pts: list[np.ndarray] = []
+            prev = None
+            for s in range(first, k + 1):
+                at = self._names_at[s]
+                if name not in at:
+                    prev = None
+                    continue
+                j = at.index(name)
+                p = np.asarray(rec["obstacle_positions"][s][j], dtype=float)
+                v = np.asarray(rec["obstacle_velocities"][s][j], dtype=float)
+                # a jump longer than a period's motion was an edit: break the line there
+                if prev is None or np.hypot(*(p - prev)) > 1.5 * np.hypot(*v) * dt + 1e-6:
+                    pts.append(np.full(2, np.nan))
+                pts.append(p)
+                prev = p
+            obstacle.append(np.array(pts).reshape(-1, 2))
+        return robot, obstacle
+
+    def render(self, now: float | None = None) -> None:
+        """Draw the current frame and the readouts (inside `server.atomic()`)."""
+        now = time.perf_counter() if now is None else now
+        t0 = time.perf_counter()
+        frame = self.current_frame()
+        self.frame = frame
+        self.options.update_trails = not self.playing or now - self._last_trail >= TRAIL_PERIOD
+        if self.options.update_trails:
+            self._last_trail = now
+        with self.server.atomic():
+            self._scene.draw(frame, self.options)
+            self._update_gui(frame)
+        self._dirty = False
+        self.last_render_time = time.perf_counter() - t0
+
+    def _update_gui(self, frame: Frame) -> None:
+        g = self.gui
+        n_steps = self.sim.log.n_steps
+        self._write(g.time, max=max(n_steps, 1))
+        self._write(g.time, value=frame.step)
+        mode = "live" if frame.live else "recorded, read-only"
+        state = f"playing ×{self.speed:g}" if self.playing else "paused"
+        self._write(
+            g.status,
+            content=(
+                f"t = {frame.t:.1f} s · step {frame.step} of {n_steps} · {state} · {mode}  \n"
+                f"VO horizon tau = {frame.tau:g} s · scale: 1 m/s drawn as "
+                f"{self.options.scale:g} m"
+            ),
+        )
+        self._write(g.live, disabled=frame.live)
+        self._write(g.readout, content=self._readout(frame))
+        if self._editor_dirty:
+            self._sync_obstacle_editor()
+
+    def _readout(self, frame: Frame) -> str:
+        rows = [
+            "| robot | status | solver | fallback | solve [ms] | slack [m/s] | clearance [m] |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        clearance = _clearances(frame)
+        for i, ov in enumerate(frame.overlays):
+            if ov is None:
+                continue
+            fb = ov.fallback if ov.fallback == "none" else f"**{ov.fallback}**"
+            status = ov.status if ov.status == "solved" else f"**{ov.status}**"
+            rows.append(
+                f"| {frame.names[i]} | {status} | {ov.solver or '-'} | {fb} | "
+                f"{1e3 * ov.solve_time:.2f} | {ov.slack:.3g} | {clearance[i]:.2f} |"
+            )
+        k = frame.step
+        n_coll = self._collision_counts[min(k, len(self._collision_counts) - 1)]
+        rows.append("")
+        rows.append(
+            f"collisions so far: **{n_coll}** pairs · re-solve {1e3 * self.last_solve_time:.1f} ms"
+            f" · draw {1e3 * self.last_render_time:.1f} ms"
+        )
+        return "\n".join(rows)
+
+    def _update_plots(self) -> None:
+        g = self.gui
+        frame = self.frame
+        if not g.plots or frame is None:
+            return
+        data = self._series.arrays(frame.step)
+        live_input = (
+            np.array([np.max(np.abs(r.input)) for r in self.results])
+            if frame.live
+            else self._series.input_at(frame.step)
+        )
+        times = np.append(data["t"], frame.t)
+        values = {
+            "tracking": np.vstack(
+                [data["tracking"], np.linalg.norm(frame.positions - frame.slots, axis=1)]
+            ),
+            "clearance": np.vstack([data["clearance"], _clearances(frame)]),
+            "input": np.vstack([data["input"], live_input]),
+        }
+        step = max(1, math.ceil(times.size / PLOT_POINTS))
+        idx = np.unique(np.append(np.arange(0, times.size, step), times.size - 1))
+        for key, y in values.items():
+            if times.size < 2:
+                x = np.array([times[0], times[0] + 1e-3])
+                series = [
+                    np.repeat(np.nan_to_num(y[-1, i], posinf=0.0), 2) for i in range(y.shape[1])
+                ]
+            else:
+                x = times[idx]
+                series = [np.nan_to_num(y[idx, i], nan=0.0, posinf=0.0) for i in range(y.shape[1])]
+            g.plots[key].data = tuple([x, *series])
+        self._plots_dirty = False
+
+    def _record_collisions(self, before: Obstacles) -> None:
+        """Add the pairs in contact during the last period (as `compute_metrics` counts)."""
+        rec = self.sim.log.records
+        S = SAMPLES_PER_PERIOD
+        samples = np.asarray(rec["sample_positions"][-S:], dtype=float)
+        frac = (np.arange(1, S + 1) / S)[:, None, None]
+        obs = before.positions[None] + frac * self.sim.dt * before.velocities[None]
+        radii = self.sim.radii
+        names = self._names_at[-2] if len(self._names_at) >= 2 else tuple(self._obstacle_names)
+        if len(before):
+            d = np.linalg.norm(samples[:, :, None, :] - obs[:, None, :, :], axis=3)
+            hit = (d < radii[None, :, None] + before.radii[None, None, :]).any(axis=0)
+            for i, j in zip(*np.nonzero(hit), strict=True):
+                label = names[j] if j < len(names) else str(j)
+                self._collided.add(("obstacle", int(i), label))
+        n = self.sim.n_robots
+        if n > 1:
+            d = np.linalg.norm(samples[:, :, None, :] - samples[:, None, :, :], axis=3)
+            hit = (d < (radii[:, None] + radii[None, :])[None]).any(axis=0)
+            for i, j in zip(*np.nonzero(np.triu(hit, 1)), strict=True):
+                self._collided.add(("robot", int(i), str(int(j))))
+        self._collision_counts.append(len(self._collided))
+
+
+class _Series:
+    """Per-step values for the live plots: state `k` and the input applied at step `k`."""
+
+    def __init__(self, n: int) -> None:
+        self.n = n
+        self.t: list[float] = []
+        self.tracking: list[np.ndarray] = []
+        self.clearance: list[np.ndarray] = []
+        self.input: list[np.ndarray] = []
+
+    def record_step(self, sim: Simulation, k: int) -> None:
+        """Append the values of step `k` (its state and the input applied there)."""
+        rec = sim.log.records
+        states = np.asarray(rec["states"][k], dtype=float)
+        pos = sim.model.position(states)
+        slots = np.asarray(rec["slots"][k], dtype=float)
+        self.t.append(float(rec["times"][k]))
+        self.tracking.append(np.linalg.norm(pos - slots, axis=1))
+        ob = np.asarray(rec["obstacle_positions"][k], dtype=float).reshape(-1, 2)
+        rad = np.asarray(rec["obstacle_radii"][k], dtype=float).reshape(-1)
+        self.clearance.append(_clearance_values(pos, sim.radii, ob, rad))
+        self.input.append(np.max(np.abs(np.asarray(rec["inputs"][k], dtype=float)), axis=1))
+
+    def input_at(self, k: int) -> np.ndarray:
+        """Largest input component of each robot at step `k` [N]."""
+        return self.input[k] if k < len(self.input) else np.zeros(self.n)
+
+    def arrays(self, upto: int) -> dict[str, np.ndarray]:
+        """Steps `0..upto-1` as arrays `(k,)` and `(k, n)`."""
+        upto = min(upto, len(self.t))
+        empty = np.zeros((0, self.n))
+        if upto == 0:
+            return {"t": np.zeros(0), "tracking": empty, "clearance": empty, "input": empty}
+        return {
+            "t": np.asarray(self.t[:upto]),
+            "tracking": np.asarray(self.tracking[:upto]),
+            "clearance": np.asarray(self.clearance[:upto]),
+            "input": np.asarray(self.input[:upto]),
+        }
+
+
+def _clearance_values(pos, radii, ob_pos, ob_radii) -> np.ndarray:
+    """Distance to the nearest obstacle or other robot minus both body radii [m], `(n,)`."""
+    n = pos.shape[0]
+    out = np.full(n, np.inf)
+    ok = np.all(np.isfinite(ob_pos), axis=1)
+    if np.any(ok):
+        d = np.linalg.norm(pos[:, None, :] - ob_pos[None, ok], axis=2)
+        out = np.minimum(out, np.min(d - radii[:, None] - ob_radii[None, ok], axis=1))
+    if n > 1:
+        d = np.linalg.norm(pos[:, None, :] - pos[None, :, :], axis=2) - (
+            radii[:, None] + radii[None, :]
+        )
+        d[np.arange(n), np.arange(n)] = np.inf
+        out = np.minimum(out, d.min(axis=1))
+    return out
+
+
+def _clearances(frame: Frame) -> np.ndarray:
+    return _clearance_values(
+        frame.positions, frame.radii, frame.obstacle_positions, frame.obstacle_radii
+    )
+
+
+def _same_value(a, b) -> bool:
+    if isinstance(a, (tuple, list)) and isinstance(b, (tuple, list)):
+        return len(a) == len(b) and all(_same_value(x, y) for x, y in zip(a, b, strict=True))
+    if isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b):
+        return False
+    return type(a) is type(b) and a == b
+
+
+def _uniform_log(log: SimLog) -> SimLog:
+    """`log`, or a copy padded with NaN to one horizon when the horizon changed mid-run.
+
+    `SimLog.arrays` stacks the per-step predictions and half-planes, which needs one horizon
+    length; after a change of `N` in the viewer the shorter steps are padded.
+    """
+    rec = log.records
+    preds = rec["predictions"]
+    if not preds:
+        return log
+    lengths = {np.shape(p)[1] for p in preds}
+    slots = {np.shape(a) for a in rec["halfplane_normals"]}
+    if len(lengths) <= 1 and len(slots) <= 1:
+        return log
+    out = SimLog(meta=dict(log.meta))
+    for key, values in rec.items():
+        out.records[key] = list(values)
+    n_pred = max(lengths)
+
+    def pad_axis(a: np.ndarray, axis: int, size: int) -> np.ndarray:
+        a = np.asarray(a, dtype=float)
+        if a.shape[axis] >= size:
+            return a
+        widths = [(0, 0)] * a.ndim
+        widths[axis] = (0, size - a.shape[axis])
+        return np.pad(a, widths, constant_values=np.nan)
+
+    out.records["predictions"] = [pad_axis(p, 1, n_pred) for p in preds]
+    normals = rec["halfplane_normals"]
+    offsets = rec["halfplane_offsets"]
+    shape_max = np.max([np.shape(a) for a in normals], axis=0)
+    out.records["halfplane_normals"] = [
+        _pad_to(np.asarray(a, dtype=float), tuple(shape_max)) for a in normals
+    ]
+    out.records["halfplane_offsets"] = [
+        _pad_to(np.asarray(a, dtype=float), tuple(shape_max[:-1])) for a in offsets
+    ]
+    return out
+
+
+def _pad_to(a: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
+    out = np.full(shape, np.nan)
+    out[tuple(slice(0, s) for s in a.shape)] = a
+    return out

@@ -174,6 +174,10 @@ class ViewerApp:
         self._last_trail = -math.inf
         self._plots_dirty = True
         self._editor_dirty = True
+        # a flat top-down view needs no image-based lighting; without it a browser that
+        # renders WebGL in software (no GPU) draws the first frame in about a second
+        server.scene.configure_environment_map(None)
+        server.scene.configure_default_lights(True, cast_shadow=False)
         self._scene = ViewerScene(server)
         self._scene.obstacle_gizmo_callback = self._on_gizmo
         self._build_gui()

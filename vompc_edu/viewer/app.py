@@ -479,6 +479,8 @@ class ViewerApp:
         self._obstacle_names = [o.name for o in scenario.obstacles]
         self._names_at: list[tuple[str, ...]] = [tuple(self._obstacle_names)]
         self._history: list[list[RobotOverlay]] = []
+        self._log_serial = getattr(self, "_log_serial", 0) + 1
+        self._trail_key: tuple | None = None
         self._series = _Series(sim.n_robots)
         self._collided: set[tuple[str, int, str]] = set()
         self._collision_counts: list[int] = [0]
@@ -589,7 +591,7 @@ class ViewerApp:
         if self._dirty:
             self.render(now)
             drew = True
-        if self._plots_dirty and (not self.playing or now - self._last_plot >= PLOT_PERIOD):
+        if self._plots_dirty and now - self._last_plot >= PLOT_PERIOD:
             self._update_plots()
             self._last_plot = now
         return drew
@@ -1001,30 +1003,59 @@ class ViewerApp:
         )
 
     def _trails(self, k: int, names: tuple[str, ...]):
+        """Robot samples up to step `k`; obstacle positions per step, NaN where broken.
+
+        The steps before `k` never change once recorded and are cached; the obstacles'
+        positions at `k` itself follow edits and are appended fresh.
+        """
         rec = self.sim.log.records
-        first = max(0, k - TRAIL_STEPS)
-        samples = rec["sample_positions"][first * SAMPLES_PER_PERIOD : k * SAMPLES_PER_PERIOD + 1]
-        robot = np.asarray(samples, dtype=float).reshape(-1, self.sim.n_robots, 2)
+        key = (self._log_serial, k, names)
+        if self._trail_key != key:
+            first = max(0, k - TRAIL_STEPS)
+            samples = rec["sample_positions"][
+                first * SAMPLES_PER_PERIOD : k * SAMPLES_PER_PERIOD + 1
+            ]
+            robot = np.asarray(samples, dtype=float).reshape(-1, self.sim.n_robots, 2)
+            history = [self._obstacle_track(name, first, k) for name in names]
+            self._trail_key, self._trail_value = key, (robot, history)
+        robot, history = self._trail_value
+        at = self._names_at[k] if k < len(self._names_at) else tuple(self._obstacle_names)
         obstacle = []
-        dt = self.sim.dt
-        for name in names:
-            pts: list[np.ndarray] = []
-            prev = None
-            for s in range(first, k + 1):
-                at = self._names_at[s]
-                if name not in at:
-                    prev = None
-                    continue
-                j = at.index(name)
-                p = np.asarray(rec["obstacle_positions"][s][j], dtype=float)
-                v = np.asarray(rec["obstacle_velocities"][s][j], dtype=float)
-                # a jump longer than a period's motion was an edit: break the line there
-                if prev is None or np.hypot(*(p - prev)) > 1.5 * np.hypot(*v) * dt + 1e-6:
-                    pts.append(np.full(2, np.nan))
-                pts.append(p)
-                prev = p
-            obstacle.append(np.array(pts).reshape(-1, 2))
+        for name, (pts, last) in zip(names, history, strict=True):
+            if name not in at:
+                obstacle.append(pts)
+                continue
+            j = at.index(name)
+            p = np.asarray(rec["obstacle_positions"][k][j], dtype=float)
+            tail = [p] if self._continues(last, p) else [np.full(2, np.nan), p]
+            obstacle.append(np.vstack([pts, *tail]) if len(pts) else np.array(tail))
         return robot, obstacle
+
+    def _obstacle_track(self, name: str, first: int, k: int):
+        """Positions of obstacle `name` at steps `first..k-1` and its last `(p, v)`."""
+        rec = self.sim.log.records
+        pts: list[np.ndarray] = []
+        last = None
+        for step in range(first, k):
+            at = self._names_at[step]
+            if name not in at:
+                last = None
+                continue
+            j = at.index(name)
+            p = np.asarray(rec["obstacle_positions"][step][j], dtype=float)
+            v = np.asarray(rec["obstacle_velocities"][step][j], dtype=float)
+            if not self._continues(last, p):
+                pts.append(np.full(2, np.nan))
+            pts.append(p)
+            last = (p, v)
+        return np.array(pts).reshape(-1, 2), last
+
+    def _continues(self, last, p: np.ndarray) -> bool:
+        """Whether `p` follows `last = (p, v)` by one period of motion (else: an edit)."""
+        if last is None:
+            return False
+        p0, v0 = last
+        return bool(np.hypot(*(p - p0)) <= 1.5 * np.hypot(*v0) * self.sim.dt + 1e-6)
 
     def render(self, now: float | None = None) -> None:
         """Draw the current frame and the readouts (inside `server.atomic()`)."""

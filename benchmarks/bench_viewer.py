@@ -1,0 +1,140 @@
+"""Edit-to-redraw time of the viewer: an obstacle moved, every robot re-solved, scene updated.
+
+    python benchmarks/bench_viewer.py [--scenario paper_obstacles] [--time 20] [--edits 200]
+                                      [--backend direct] [--solver auto] [--all-robots]
+                                      [--json FILE|-]
+
+The viewer runs on a local viser server without a browser. The closed loop is first run to
+`--time` (an encounter of the paper's scenario), then obstacle 2 is dragged along a small
+circle as a hand would, one `move_obstacle` per event. Each sample is one `ViewerApp.tick`:
+read the edit, re-solve every robot's QP at the current step, rebuild the overlays and queue
+the changed scene properties (viser sends them from its own thread). The target is one
+frame at 60 Hz, 16.7 ms.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import platform
+import sys
+import time
+
+import numpy as np
+
+FRAME_MS = 1000.0 / 60.0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--scenario", default="paper_obstacles")
+    parser.add_argument("--time", type=float, default=20.0, help="simulated time first [s]")
+    parser.add_argument("--edits", type=int, default=200)
+    parser.add_argument("--obstacle", type=int, default=1)
+    parser.add_argument("--radius", type=float, default=0.6, help="drag circle [m]")
+    parser.add_argument("--backend", default=None)
+    parser.add_argument("--solver", default=None)
+    parser.add_argument("--all-robots", action="store_true", help="overlays of every robot")
+    parser.add_argument("--json", default=None, help="write the results as JSON ('-': stdout)")
+    args = parser.parse_args(argv)
+
+    from vompc_edu.viewer import ViewerApp, make_server
+
+    server = make_server("127.0.0.1", 0)
+    try:
+        app = ViewerApp(server, args.scenario)
+        g = app.gui
+        if args.backend:
+            g.backend.value = args.backend
+        if args.solver:
+            g.solver.value = args.solver
+        g.all_robots.value = args.all_robots
+        app.tick()
+        if app.message:
+            print(f"bench_viewer: {app.message}", file=sys.stderr)
+            return 2
+        for _ in range(round(args.time / app.sim.dt)):
+            app.request("step")
+            app.tick()
+        j = min(args.obstacle, len(app.sim.obstacles) - 1)
+        center = app.sim.obstacles.positions[j].copy()
+        total, solve, render = [], [], []
+        nodes_before = app.node_count
+        for k in range(args.edits + 10):
+            angle = 2 * math.pi * k / 60
+            app.move_obstacle(
+                j, center + args.radius * np.array([math.cos(angle), math.sin(angle)])
+            )
+            t0 = time.perf_counter()
+            app.tick()
+            elapsed = time.perf_counter() - t0
+            if k >= 10:  # the first edits warm caches up
+                total.append(1e3 * elapsed)
+                solve.append(1e3 * app.last_solve_time)
+                render.append(1e3 * app.last_render_time)
+        result = {
+            "scenario": app.scenario.name,
+            "robots": app.sim.n_robots,
+            "obstacles": len(app.sim.obstacles),
+            "time": app.sim.t,
+            "solver": sorted({r.solver for r in app.results}),
+            "backend": app.sim.settings.backend,
+            "overlays": "all robots" if args.all_robots else "selected robot",
+            "edits": args.edits,
+            "frame_ms": FRAME_MS,
+            "edit_to_redraw_ms": _stats(total),
+            "solve_ms": _stats(solve),
+            "draw_ms": _stats(render),
+            "within_frame": float(np.mean(np.asarray(total) <= FRAME_MS)),
+            "scene_nodes": {"before": nodes_before, "after": app.node_count},
+            "python": platform.python_version(),
+            "machine": platform.machine(),
+        }
+    finally:
+        server.stop()
+    t = result["edit_to_redraw_ms"]
+    print(
+        f"{result['scenario']} at t = {result['time']:.1f} s, {result['robots']} robots, "
+        f"{result['obstacles']} obstacles, solver {', '.join(result['solver'])} "
+        f"({result['backend']}), overlays of the {result['overlays']}"
+    )
+    print(f"  {'':<16} {'median':>8} {'p90':>8} {'max':>8}   [ms]")
+    for key, label in (
+        ("edit_to_redraw_ms", "edit -> redraw"),
+        ("solve_ms", "  re-solve"),
+        ("draw_ms", "  scene update"),
+    ):
+        s = result[key]
+        print(f"  {label:<16} {s['median']:8.2f} {s['p90']:8.2f} {s['max']:8.2f}")
+    verdict = "within" if t["median"] <= FRAME_MS else "over"
+    print(
+        f"  median {t['median'] / FRAME_MS:.2f} x the {FRAME_MS:.1f} ms frame ({verdict}); "
+        f"{100 * result['within_frame']:.0f} % of edits within one frame"
+    )
+    print(
+        f"  scene nodes {result['scene_nodes']['before']} before, "
+        f"{result['scene_nodes']['after']} after {args.edits} edits"
+    )
+    if args.json:
+        text = json.dumps(result, indent=2)
+        if args.json == "-":
+            print(text)
+        else:
+            with open(args.json, "w", encoding="utf-8") as handle:
+                handle.write(text + "\n")
+    return 0
+
+
+def _stats(values: list[float]) -> dict[str, float]:
+    a = np.asarray(values, dtype=float)
+    return {
+        "median": float(np.median(a)),
+        "p90": float(np.percentile(a, 90)),
+        "max": float(a.max()),
+        "mean": float(a.mean()),
+    }
+
+
+if __name__ == "__main__":
+    sys.exit(main())

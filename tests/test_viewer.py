@@ -467,6 +467,36 @@ def test_reset_restarts_from_the_edited_scenario(app):
     np.testing.assert_allclose(app.sim.obstacles.positions[1], np.array([3.0, 0.0]) - 2.0 * v)
 
 
+def test_a_scenario_whose_first_step_fails_is_refused_and_the_run_goes_on(app, monkeypatch):
+    import vompc_edu.viewer.app as app_module
+
+    class Failing(Simulation):
+        def solve(self):
+            raise FloatingPointError("forced failure")
+
+    monkeypatch.setattr(app_module, "Simulation", Failing)
+    app.gui.scenario.value = "head_on"
+    app.tick()
+    assert app.message.startswith("Refused: head_on with vompc: forced failure")
+    assert app.scenario.name == SCENARIO
+    assert app.gui.scenario.value == SCENARIO
+    app.request("step")
+    app.tick()
+    assert app.sim.log.n_steps == 1
+
+
+def test_collision_readout_counts_pairs_in_contact_during_a_period(app):
+    sim = app.sim
+    i = app.options.selected
+    p = sim.model.position(sim.states[i])
+    app.move_obstacle(0, p)  # on top of the robot: in contact during the next period
+    app.tick()
+    app.request("step")
+    app.tick()
+    assert "collisions so far: **1** pairs" in app.gui.readout.content
+    assert "smallest clearance so far -" in app.gui.readout.content
+
+
 # ------------------------------------------------------------------- serving and security
 
 

@@ -181,7 +181,7 @@ class ViewerApp:
         self._scene = ViewerScene(server)
         self._scene.obstacle_gizmo_callback = self._on_gizmo
         self._build_gui()
-        self._load(scenario, controller, simulation=simulation)
+        self._load(scenario, controller, *self._prepare(scenario, controller, simulation))
         server.on_client_connect(self._on_client_connect)
         self.tick()
 
@@ -369,6 +369,8 @@ class ViewerApp:
                     data=tuple([x] + [np.zeros(2)] * n),
                     series=tuple(series),
                     title=title,
+                    scales={"x": uplot.Scale(time=False)},
+                    axes=(uplot.Axis(label="t [s]"), uplot.Axis()),
                     aspect=1.8,
                 )
         self._plots_dirty = True
@@ -471,8 +473,29 @@ class ViewerApp:
                 client.add_notification("Refused", text, auto_close_seconds=6.0, color="red")
 
     # ===================================================================== loading
-    def _load(self, scenario: Scenario, controller: str, *, simulation=None) -> None:
-        sim = simulation if simulation is not None else Simulation(scenario, controller)
+    def _prepare(self, scenario: Scenario, controller: str, simulation=None):
+        """A `Simulation` of `scenario` and its first solved step, or `Refused` (one line)."""
+        try:
+            sim = simulation if simulation is not None else Simulation(scenario, controller)
+            t0 = time.perf_counter()
+            results = sim.solve()
+            self.last_solve_time = time.perf_counter() - t0
+        except Exception as exc:  # whatever the library raises, the session goes on
+            raise Refused(f"{scenario.name} with {controller}: {_short(exc)}") from exc
+        return sim, results
+
+    def _switch(self, scenario: Scenario, controller: str, client, message: str = "") -> bool:
+        """Load `scenario` with `controller` if its first step solves; refuse otherwise."""
+        try:
+            prepared = self._prepare(scenario, controller)
+        except Refused as exc:
+            self._refuse(str(exc), client)
+            return False
+        self._load(scenario, controller, *prepared)
+        self._show_message(message)
+        return True
+
+    def _load(self, scenario: Scenario, controller: str, sim: Simulation, results) -> None:
         self.sim = sim
         self.scenario = scenario
         self.controller = controller
@@ -501,7 +524,7 @@ class ViewerApp:
         position, look_at = self.camera_pose()
         self.server.initial_camera.position = position
         self.server.initial_camera.look_at = look_at
-        self._solve_current()
+        self._set_results(results)
         self._sync_gui_to_state()
         self._make_plots()
         self._dirty = True
@@ -640,6 +663,9 @@ class ViewerApp:
         t0 = time.perf_counter()
         results = self.sim.solve()
         self.last_solve_time = time.perf_counter() - t0
+        self._set_results(results)
+
+    def _set_results(self, results) -> None:
         self.results = results
         self._current = [overlay_from_result(r, self.sim.model) for r in results]
         self._needs_solve = False
@@ -699,12 +725,10 @@ class ViewerApp:
     def _reset(self, client=None) -> None:
         try:
             edited = self.edited_scenario()
-            sim = Simulation(edited, self.controller)
         except ValueError as exc:
             self._refuse(f"cannot reset: {_short(exc)}", client)
             return
-        self._load(edited, self.controller, simulation=sim)
-        self._show_message("")
+        self._switch(edited, self.controller, client)
 
     def _scrub(self, k: int | None) -> None:
         n_steps = self.sim.log.n_steps
@@ -733,25 +757,22 @@ class ViewerApp:
     def _upload(self, name: str, content: bytes, client) -> None:
         try:
             scenario = scenario_from_toml(content, name or "<upload>")
-            sim = Simulation(scenario, self.controller)
         except (ScenarioError, ValueError) as exc:
             self._refuse(_short(exc), client)
             return
-        self._load(scenario, self.controller, simulation=sim)
-        self._show_message("")
+        self._switch(scenario, self.controller, client)
 
     def _load_named(self, name: str, client) -> None:
         if name.endswith("(uploaded)"):
             return
         try:
             scenario = load_scenario(name)
-            sim = Simulation(scenario, self.controller)
         except (ScenarioError, ValueError) as exc:
             self._refuse(_short(exc), client)
-            self._write(self.gui.scenario, value=self.gui.scenario.options[0])
+            self._sync_gui_to_state()
             return
-        self._load(scenario, self.controller, simulation=sim)
-        self._show_message("")
+        if not self._switch(scenario, self.controller, client):
+            self._sync_gui_to_state()
 
     # ------------------------------------------------------------------- fields
     def _apply_field(self, key: str, client) -> None:
@@ -945,13 +966,14 @@ class ViewerApp:
             return
         try:
             edited = self.edited_scenario()
-            sim = Simulation(edited, kind)
         except ValueError as exc:
             self._refuse(_short(exc), client)
             self._write(self.gui.controller, value=self.controller)
             return
-        self._load(edited, kind, simulation=sim)
-        self._show_message(f"Controller {kind}: the run restarted at t = 0.")
+        if not self._switch(
+            edited, kind, client, f"Controller {kind}: the run restarted at t = 0."
+        ):
+            self._write(self.gui.controller, value=self.controller)
 
     # ================================================================== drawing
     def current_frame(self) -> Frame:
@@ -1109,10 +1131,14 @@ class ViewerApp:
             )
         k = frame.step
         n_coll = self._collision_counts[min(k, len(self._collision_counts) - 1)]
+        past = self._series.arrays(k)["clearance"]
+        closest = float(np.min(np.append(past.reshape(-1), clearance))) if frame.n_robots else 0.0
         rows.append("")
         rows.append(
-            f"collisions so far: **{n_coll}** pairs · re-solve {1e3 * self.last_solve_time:.1f} ms"
-            f" · draw {1e3 * self.last_render_time:.1f} ms"
+            f"collisions so far: **{n_coll}** pairs · smallest clearance so far "
+            f"{closest:.2f} m  \n"
+            f"re-solve {1e3 * self.last_solve_time:.1f} ms · draw "
+            f"{1e3 * self.last_render_time:.1f} ms"
         )
         return "\n".join(rows)
 

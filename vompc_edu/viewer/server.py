@@ -111,14 +111,18 @@ def run_viewer(
             f"controller must be one of {', '.join(CONTROLLER_KINDS)}, got {controller!r}"
         )
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
-    simulation = Simulation(sc, controller)
+    try:
+        Simulation(sc, controller).solve()
+    except Exception as exc:  # one line, before any server starts
+        text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise ValueError(f"{sc.name} with {controller}: {text}") from exc
     warning = exposure_warning(host, port)
     if warning:
         print(warning, file=sys.stderr, flush=True)
     server = make_server(host, port)
     loop: ViewerLoop | None = None
     try:
-        app = ViewerApp(server, sc, controller, simulation=simulation)
+        app = ViewerApp(server, sc, controller)
         loop = ViewerLoop(app)
         loop.start()
         shown = "127.0.0.1" if host in ("0.0.0.0", "::") else host

@@ -1,7 +1,7 @@
 """Screenshot of the viewer on the paper's obstacle scenario, for the README and the docs.
 
-    python scripts/viewer_screenshot.py [--out docs/images/viewer.png] [--time 24]
-        [--robot asr2] [--width 1280] [--height 800]
+    python scripts/viewer_screenshot.py [--out docs/images/viewer.png] [--time 21]
+        [--robot asr2] [--zoom 11] [--width 1280] [--height 800]
 
 Runs the closed loop headless to the given time, serves the viewer on a free local port,
 opens it in headless Debian chromium through playwright and saves a PNG.
@@ -27,11 +27,25 @@ CHROMIUM_ARGS = [
 ]
 
 
+RENDERING = """() => new Promise(done => {
+  let last = performance.now(), good = 0;
+  const start = last;
+  function frame() {
+    const now = performance.now();
+    good = now - last < 100 ? good + 1 : 0;
+    last = now;
+    if (good >= 10 || now - start > 30000) done(good >= 10); else requestAnimationFrame(frame);
+  }
+  requestAnimationFrame(frame);
+})"""
+"""Resolves once ten frames in a row took under 100 ms each: the scene is drawn."""
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path("docs/images/viewer.png"))
     parser.add_argument("--scenario", default="paper_obstacles")
-    parser.add_argument("--time", type=float, default=24.0, help="simulated time [s]")
+    parser.add_argument("--time", type=float, default=21.0, help="simulated time [s]")
     parser.add_argument("--robot", default="asr2", help="robot whose overlays are drawn")
     parser.add_argument("--width", type=int, default=1280)
     parser.add_argument("--height", type=int, default=800)
@@ -79,7 +93,8 @@ def main(argv: list[str] | None = None) -> int:
             # the software-rendering notice of headless chromium is not part of the viewer
             for close in page.locator(".mantine-Notification-closeButton").all():
                 close.click()
-            time.sleep(1.5)
+            page.evaluate(RENDERING)
+            time.sleep(0.8)  # the scene fades in
             args.out.parent.mkdir(parents=True, exist_ok=True)
             page.screenshot(path=str(args.out))
             browser.close()

@@ -278,7 +278,7 @@ def test_many_edits_do_not_grow_the_scene(app):
         name for name in ("auto", "piqp", "daqp") if name in ("auto", *available_solvers())
     )
     for k in range(30):
-        app.move_obstacle(k % 2, rng.uniform(-3, 6, size=2))
+        app.move_obstacle(k % 2, rng.uniform((-3, -9), (6, -6)))
         if k % 7 == 0:
             g.obs_velocity.value = tuple(float(x) for x in rng.uniform(-0.3, 0.3, size=2))
         if k % 11 == 0:
@@ -292,6 +292,18 @@ def test_many_edits_do_not_grow_the_scene(app):
     assert app.node_count == count
     if viser_count is not None:
         assert len(viser_nodes) == viser_count
+    # nor viser's buffer of messages kept for browsers that connect later
+    buffer = getattr(getattr(app.server, "_websock_server", None), "_broadcast_buffer", None)
+    if buffer is not None:
+        held, sent = len(buffer.message_from_id), app.scene.nodes.updates
+        for k in range(40):
+            app.move_obstacle(k % 2, rng.uniform((-3, -9), (6, -6)))
+            g.obs_velocity.value = tuple(float(x) for x in rng.uniform(-0.3, 0.3, size=2))
+            app.tick()
+        # each update replaces the previous one of the same property: hundreds sent, a
+        # handful kept (a property set for the first time)
+        assert app.scene.nodes.updates - sent > 400
+        assert len(buffer.message_from_id) - held < 20
     # adding obstacles creates their nodes once; removing and adding again reuses them
     app.request("add_obstacle")
     app.tick()

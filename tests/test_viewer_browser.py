@@ -38,6 +38,7 @@ pytest.importorskip("viser")
 sync_api = pytest.importorskip("playwright.sync_api")
 Image = pytest.importorskip("PIL.Image")
 
+from vompc_edu.scenario import load_scenario, scenario_from_toml  # noqa: E402
 from vompc_edu.viewer import ViewerApp, ViewerLoop, make_server  # noqa: E402
 
 
@@ -117,7 +118,7 @@ def input_of(page, label: str, index: int = 0):
 
 def test_page_shows_the_gui_and_a_drawn_scene(page, served):
     assert page.get_by_text("Play", exact=True).count() >= 1
-    assert page.get_by_text("Share", exact=True).count() == 0
+    assert page.locator(".tabler-icon-share").count() == 0  # viser's share button is hidden
     assert page.evaluate(RENDERING)
     time.sleep(0.5)  # the scene fades in
     img = screenshot(page)
@@ -220,3 +221,20 @@ def test_two_browsers_share_one_session_and_keep_their_own_cameras(browser, serv
         wait_for(lambda: float(field_b.input_value()) == pytest.approx(-0.2))
     finally:
         page_b.close()
+
+
+def test_export_downloads_the_edited_scenario_and_upload_loads_one(page, served, tmp_path):
+    app = served
+    with page.expect_download(timeout=15_000) as download:
+        page.get_by_text("Export scenario (.toml)", exact=True).click()
+    exported = scenario_from_toml(Path(download.value.path()).read_bytes(), "download.toml")
+    with app._state_lock:
+        expected = app.edited_scenario()
+    assert exported == expected
+    path = tmp_path / "head_on.toml"
+    path.write_text(load_scenario("head_on").to_toml())
+    page.locator("input[type=file]").first.set_input_files(str(path))
+    wait_for(lambda: app.scenario.name == "head_on")
+    wait_for(lambda: page.get_by_text("head_on", exact=False).count() > 0)
+    app.request("load", "paper_obstacles")
+    wait_for(lambda: app.scenario.name == "paper_obstacles")

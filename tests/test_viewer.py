@@ -129,6 +129,8 @@ def test_moving_an_obstacle_resolves_and_redraws_as_the_library_solves():
             app.tick()
             oracle.make_step()
         oracle.solve()  # the app solved the current step once already
+        app.gui.show_unreachable.value = True  # a view option: redrawn, not re-solved
+        app.tick()
         i = app.options.selected
         before = {k: v.copy() for k, v in app.scene.last_drawn.items()}
         p_a = oracle.model.position(oracle.states[i])
@@ -169,6 +171,7 @@ def test_moving_an_obstacle_resolves_and_redraws_as_the_library_solves():
 
 def test_typed_obstacle_velocity_shifts_the_cone_by_the_change_without_advancing(app):
     g = app.gui
+    g.show_unreachable.value = True  # the cone of a distant obstacle is drawn too
     i = app.options.selected
     g.obstacle.value = app._obstacle_names[1]
     app.tick()
@@ -188,6 +191,45 @@ def test_typed_obstacle_velocity_shifts_the_cone_by_the_change_without_advancing
     np.testing.assert_allclose(cone_after - cone_before, shift, atol=1e-9)
     arrow = app.scene.last_drawn["/obstacles/1/velocity"]
     np.testing.assert_allclose(arrow[0, 1, :2] - arrow[0, 0, :2], app.options.scale * v_new)
+
+
+def test_only_reachable_cones_and_rows_that_can_bind_are_drawn_by_default(app):
+    from vompc_edu.geometry import TruncatedVO
+
+    for _ in range(44):  # obstacle 2 meets ASR 2 around t = 22 s
+        app.request("step")
+        app.tick()
+    app.move_obstacle(0, (-20.0, 3.0))  # far behind the team, moving away: no row binds
+    g = app.gui
+    g.show_robot_vo.value = True
+    g.all_robots.value = True
+    app.tick()
+    vmax = app.sim.model.max_speed()
+    # a grid over the speed disc |v| <= 0.9 vmax, the oracle of "the cone is reachable"
+    u = np.linspace(-0.9 * vmax, 0.9 * vmax, 61)
+    grid = np.stack(np.meshgrid(u, u), axis=-1).reshape(-1, 2)
+    grid = grid[np.linalg.norm(grid, axis=1) <= 0.9 * vmax]
+    seen = {"row": set(), "cone": set()}
+    for i, res in enumerate(app.results):
+        hp = res.halfplanes
+        v_a = app.sim.model.world_velocity(res.states[0])
+        for m in range(hp.used):
+            c = hp.offsets[0, m]
+            binds = c <= vmax or hp.violation[0, m] > 1e-6
+            assert (f"/oca/{i}/{m}/line" in app.scene.last_drawn) == binds
+            seen["row"].add(binds)
+            v_b = v_a - hp.relative_velocity[0, m]
+            vo = TruncatedVO(hp.relative_position[0, m], hp.radius[m], app.sim.settings.tau)
+            if vo.overlapping:
+                continue
+            drawn = f"/vo/{i}/{m}/fill" in app.scene.last_drawn
+            if np.any(vo.contains(grid - v_b)):
+                assert drawn
+                seen["cone"].add(True)
+            elif not np.any(vo.contains(grid * (1.1 / 0.9) - v_b)):
+                assert not drawn
+                seen["cone"].add(False)
+    assert seen == {"row": {True, False}, "cone": {True, False}}  # both cases occurred
 
 
 def test_changing_solver_agrees_with_the_default_and_is_reported(app):
@@ -360,6 +402,7 @@ def test_gizmo_drag_moves_the_obstacle_and_the_browser_keeps_the_gizmo_while_hel
 
 
 def test_recorded_steps_are_drawn_read_only_from_the_log(app):
+    app.gui.show_unreachable.value = True
     drawn = {}
     for k in range(8):
         app.request("step")

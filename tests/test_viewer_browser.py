@@ -57,6 +57,7 @@ def wait_for(predicate, timeout: float = 10.0, period: float = 0.05):
 def served():
     server = make_server("127.0.0.1", 0)
     app = ViewerApp(server, "paper_obstacles")
+    app.gui.show_unreachable.value = True  # draw distant cones too: the tests compare them
     loop = ViewerLoop(app)
     loop.start()
     yield app

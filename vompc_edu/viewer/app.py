@@ -69,6 +69,7 @@ _VIEW_FIELDS = (
     "show_vo",
     "show_oca",
     "show_later",
+    "show_unreachable",
     "show_horizons",
     "show_trails",
 )
@@ -287,6 +288,11 @@ class ViewerApp:
             g.show_robot_vo = gui.add_checkbox("Robot-robot VOs", False)
             g.show_oca = gui.add_checkbox("OCA half-planes", True)
             g.show_later = gui.add_checkbox("Later horizon steps", True)
+            g.show_unreachable = gui.add_checkbox(
+                "Unreachable cones, idle rows",
+                False,
+                hint="Also cones that miss the speed circle and rows that allow all of it",
+            )
             g.show_horizons = gui.add_checkbox("Predicted horizons", True)
             g.show_trails = gui.add_checkbox("Trails", True)
             g.scale = gui.add_number("Scale [m per m/s]", 4.0, step=0.5)

@@ -38,6 +38,7 @@ __all__ = [
     "halfplane_shade",
     "later_steps",
     "overlay_from_result",
+    "polygon_distance",
     "polyline_segments",
     "segments_3d",
     "to_world",
@@ -111,6 +112,23 @@ def vo_polygon(
     if vo.overlapping:
         return None
     return vo.boundary(n_arc, extent)
+
+
+def polygon_distance(polygon, point) -> float:
+    """Distance [m/s] from `point` to the convex `polygon` `(k, 2)` (0 inside or on it)."""
+    poly = np.asarray(polygon, dtype=float)
+    q = np.asarray(point, dtype=float)
+    a = poly
+    b = np.roll(poly, -1, axis=0)
+    edge = b - a
+    rel = q[None] - a
+    cross = edge[:, 0] * rel[:, 1] - edge[:, 1] * rel[:, 0]
+    if np.all(cross >= -1e-12) or np.all(cross <= 1e-12):
+        return 0.0
+    length2 = np.einsum("ij,ij->i", edge, edge)
+    t = np.clip(np.einsum("ij,ij->i", rel, edge) / np.where(length2 > 0, length2, 1.0), 0, 1)
+    closest = a + t[:, None] * edge
+    return float(np.min(np.linalg.norm(q[None] - closest, axis=1)))
 
 
 def halfplane_segment(normal, offset: float, center, half_length: float) -> np.ndarray:

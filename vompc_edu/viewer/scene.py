@@ -39,6 +39,7 @@ from vompc_edu.viewer.drawing import (
     fan_faces,
     halfplane_segment,
     halfplane_shade,
+    polygon_distance,
     polyline_segments,
     segments_3d,
     to_world,
@@ -222,6 +223,10 @@ class ViewOptions:
     """Also draw the cones and half-planes induced by the other robots."""
     show_later: bool = True
     """Fainter half-planes of later horizon steps."""
+    show_unreachable: bool = False
+    """Also draw cones the robot cannot reach and rows that cannot bind: a cone that misses
+    the speed disc $|v| \\le v_{max}$, a half-plane $n \\cdot v \\le c$ with $c > v_{max}$ (the
+    whole disc allowed)."""
     show_horizons: bool = True
     show_trails: bool = True
     scale: float = 4.0
@@ -708,7 +713,16 @@ class ViewerScene:
             nodes.set(group, visible=options.show_vo)
             hot = bool(active[0, m])
             line_color = COLORS["slack"] if hot else _darker(src_color, 0.25)
-            poly = vo_polygon(ov.p_rel[m], ov.radius[m], frame.tau, extent)
+            # legs long enough to cover the speed disc, whatever the source's speed
+            reach_extent = max(extent, float(np.hypot(*v_b[m])) + frame.vmax)
+            poly = vo_polygon(ov.p_rel[m], ov.radius[m], frame.tau, reach_extent)
+            reach = frame.vmax
+            if (
+                poly is not None
+                and not options.show_unreachable
+                and polygon_distance(v_b[m] + poly, np.zeros(2)) > reach
+            ):
+                poly = None  # no reachable velocity lies in this cone
             nodes.get(
                 f"{group}/fill", self._mesh(np.zeros((VO_ARC_POINTS + 2, 3)), _FAN, src_color, 0.16)
             )
@@ -743,6 +757,12 @@ class ViewerScene:
             )
             nodes.get(f"{oca}/later", self._lines(COLORS["forbidden"], 1.0))
             normal, offset = ov.normals[0, m], float(ov.offsets[0, m])
+            binds = options.show_unreachable or offset <= reach or hot
+            if not binds:
+                nodes.set(f"{oca}/line", visible=False)
+                nodes.set(f"{oca}/shade", visible=False)
+                nodes.set(f"{oca}/later", visible=False)
+                continue
             seg_v = halfplane_segment(normal, offset, v_a, half)
             seg_w = to_world(p_a, seg_v, S)
             nodes.set(
@@ -762,7 +782,7 @@ class ViewerScene:
             )
             self.last_drawn[f"{oca}/line"] = seg_w
             self.last_drawn[f"{oca}/shade"] = shade_w
-            later = self._later_segments(ov, m, v_a, half, p_a, S, active)
+            later = self._later_segments(ov, m, v_a, half, p_a, S, active, options, reach)
             if options.show_later and later is not None:
                 pts, cols = later
                 nodes.set(f"{oca}/later", points=pts, colors=cols, visible=True)
@@ -771,18 +791,23 @@ class ViewerScene:
         self._hide_indexed(f"/vo/{i}/", ov.n_sources)
         self._hide_indexed(f"/oca/{i}/", ov.n_sources)
 
-    def _later_segments(self, ov: RobotOverlay, m: int, v_a, half, p_a, S, active):
+    def _later_segments(self, ov: RobotOverlay, m: int, v_a, half, p_a, S, active, options, reach):
         n_steps = ov.steps.size
         if n_steps <= 1:
             return None
-        normals = ov.normals[1:, m]
-        offsets = ov.offsets[1:, m]
+        keep = np.arange(1, n_steps)
+        if not options.show_unreachable:
+            keep = keep[(ov.offsets[keep, m] <= reach) | active[keep, m]]
+        if keep.size == 0:
+            return None
+        normals = ov.normals[keep, m]
+        offsets = ov.offsets[keep, m]
         foot = v_a[None] - ((normals @ v_a) - offsets)[:, None] * normals
         tangent = np.stack([-normals[:, 1], normals[:, 0]], axis=1)
         ends = np.stack([foot - 0.6 * half * tangent, foot + 0.6 * half * tangent], axis=1)
         pts = segments_3d(to_world(p_a, ends, S), Z["oca"] - 0.001)
         cols = np.empty(pts.shape, dtype=np.uint8)
-        for s in range(1, n_steps):
+        for row, s in enumerate(keep):
             base = COLORS["slack"] if active[s, m] else COLORS["forbidden"]
-            cols[s - 1] = _lighter(base, 0.35 + 0.45 * s / (n_steps - 1))
+            cols[row] = _lighter(base, 0.35 + 0.45 * s / (n_steps - 1))
         return pts, cols

@@ -173,7 +173,7 @@ def test_typed_obstacle_velocity_shifts_the_cone_by_the_change_without_advancing
     g = app.gui
     g.show_unreachable.value = True  # the cone of a distant obstacle is drawn too
     i = app.options.selected
-    g.obstacle.value = app._obstacle_names[1]
+    g.obstacle.value = app.obstacle_names[1]
     app.tick()
     t_before, steps_before = app.sim.t, app.sim.log.n_steps
     m = app.results[i].halfplanes.sources.index(("obstacle", 1))
@@ -382,7 +382,7 @@ def test_callbacks_in_any_order_leave_the_last_gui_value_applied(app):
         t.join()
     app.tick()
     np.testing.assert_allclose(
-        app.sim.obstacles.velocities[app._selected_obstacle], g.obs_velocity.value
+        app.sim.obstacles.velocities[app.selected_obstacle], g.obs_velocity.value
     )
 
 

@@ -135,13 +135,13 @@ def test_page_shows_the_gui_and_a_drawn_scene(page, served):
 
 def test_typed_velocity_resolves_and_the_drawing_follows(page, served):
     app = served
-    j = app._selected_obstacle
+    j = app.selected_obstacle
     field = input_of(page, "Velocity [m/s]", 0)
     old_cone = app.scene.last_drawn[f"/vo/{app.options.selected}/{j}/fill"].copy()
     field.fill("0.3")
     field.press("Enter")
     wait_for(lambda: np.isclose(app.sim.obstacles.velocities[j][0], 0.3))
-    with app._state_lock:
+    with app.lock:
         v = app.sim.obstacles.velocities[j].copy()
         arrow = app.scene.last_drawn[f"/obstacles/{j}/velocity"].copy()
         cone = app.scene.last_drawn[f"/vo/{app.options.selected}/{j}/fill"].copy()
@@ -153,7 +153,7 @@ def test_typed_velocity_resolves_and_the_drawing_follows(page, served):
 
 def test_typed_negative_radius_is_refused_and_the_field_restored(page, served):
     app = served
-    j = app._selected_obstacle
+    j = app.selected_obstacle
     radius = float(app.sim.obstacles.radii[j])
     field = input_of(page, "Radius [m]")
     field.fill("-1")
@@ -166,8 +166,8 @@ def test_typed_negative_radius_is_refused_and_the_field_restored(page, served):
 def test_dragging_an_obstacle_gizmo_moves_it_and_its_overlays(page, served):
     app = served
     client = page.viser_client
-    j = app._selected_obstacle
-    with app._state_lock:
+    j = app.selected_obstacle
+    with app.lock:
         x, y = app.sim.obstacles.positions[j]
     # look closely at the obstacle, then find it on screen from the reported camera
     position, look_at = app.camera_pose(client, (x - 3.0, y - 2.0, x + 3.0, y + 2.0))
@@ -196,7 +196,7 @@ def test_dragging_an_obstacle_gizmo_moves_it_and_its_overlays(page, served):
         time.sleep(0.03)
     page.mouse.up()
     wait_for(lambda: app.sim.obstacles.positions[j][0] > x + 0.5)
-    with app._state_lock:
+    with app.lock:
         moved = app.sim.obstacles.positions[j].copy()
         line_after = app.scene.last_drawn[f"/oca/{app.options.selected}/{j}/line"].copy()
     assert moved[0] == pytest.approx(x + 1.0, abs=0.25)
@@ -216,7 +216,7 @@ def test_two_browsers_share_one_session_and_keep_their_own_cameras(browser, serv
         field_a = input_of(page_a, "Velocity [m/s]", 1)
         field_a.fill("-0.2")
         field_a.press("Enter")
-        j = app._selected_obstacle
+        j = app.selected_obstacle
         wait_for(lambda: np.isclose(app.sim.obstacles.velocities[j][1], -0.2))
         field_b = input_of(page_b, "Velocity [m/s]", 1)
         wait_for(lambda: float(field_b.input_value()) == pytest.approx(-0.2))
@@ -229,7 +229,7 @@ def test_export_downloads_the_edited_scenario_and_upload_loads_one(page, served,
     with page.expect_download(timeout=15_000) as download:
         page.get_by_text("Export scenario (.toml)", exact=True).click()
     exported = scenario_from_toml(Path(download.value.path()).read_bytes(), "download.toml")
-    with app._state_lock:
+    with app.lock:
         expected = app.edited_scenario()
     assert exported == expected
     path = tmp_path / "head_on.toml"

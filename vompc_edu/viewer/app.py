@@ -198,6 +198,21 @@ class ViewerApp:
         return len(self._scene.nodes)
 
     @property
+    def lock(self) -> threading.RLock:
+        """Held by `tick`: hold it to read a consistent state from another thread."""
+        return self._state_lock
+
+    @property
+    def obstacle_names(self) -> tuple[str, ...]:
+        """Names of the obstacles now, in the order of `sim.obstacles`."""
+        return tuple(self._obstacle_names)
+
+    @property
+    def selected_obstacle(self) -> int:
+        """Index of the obstacle shown in the editor fields."""
+        return self._selected_obstacle
+
+    @property
     def view_step(self) -> int | None:
         """Step shown by the time slider, or `None` at the live end of the run."""
         return self._view_k
@@ -515,6 +530,7 @@ class ViewerApp:
         self._collision_counts: list[int] = [0]
         self._view_k = None
         self.playing = False
+        self._write(self.gui.play, label="Play")
         self._accum = 0.0
         self._selected_obstacle = 0
         self.options.selected = min(self.options.selected, sim.n_robots - 1)

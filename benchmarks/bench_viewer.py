@@ -80,7 +80,7 @@ def main(argv: list[str] | None = None) -> int:
             "time": app.sim.t,
             "solver": sorted({r.solver for r in app.results}),
             "backend": app.sim.settings.backend,
-            "overlays": "all robots" if args.all_robots else "selected robot",
+            "overlays": "every robot" if args.all_robots else "the selected robot",
             "edits": args.edits,
             "frame_ms": FRAME_MS,
             "edit_to_redraw_ms": _stats(total),
@@ -97,7 +97,7 @@ def main(argv: list[str] | None = None) -> int:
     print(
         f"{result['scenario']} at t = {result['time']:.1f} s, {result['robots']} robots, "
         f"{result['obstacles']} obstacles, solver {', '.join(result['solver'])} "
-        f"({result['backend']}), overlays of the {result['overlays']}"
+        f"({result['backend']}), overlays of {result['overlays']}"
     )
     print(f"  {'':<16} {'median':>8} {'p90':>8} {'max':>8}   [ms]")
     for key, label in (

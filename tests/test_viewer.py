@@ -248,6 +248,17 @@ def test_changing_solver_agrees_with_the_default_and_is_reported(app):
     assert "piqp" in app.gui.readout.content
 
 
+def test_solver_lists_name_each_installed_solver_once_per_backend(app):
+    g = app.gui
+    for backend in g.backend.options:
+        g.backend.value = backend
+        app.tick()
+        options = g.solver.options
+        assert options[0] == "auto"
+        assert len(set(options)) == len(options)
+        assert set(options) - {"auto"} == set(available_solvers(backend)) - {"auto"}
+
+
 def test_changing_the_horizon_redraws_horizons_with_n_plus_one_points(app):
     app.gui.horizon.value = 8
     assert app.tick()

@@ -108,6 +108,11 @@ def _number(name: str, value, *, positive: bool = False, maximum: float | None =
     return value
 
 
+def _solver_options(backend: str) -> tuple[str, ...]:
+    """`"auto"` first, then the solvers installed for `backend`, each once."""
+    return ("auto", *(name for name in available_solvers(backend) if name != "auto"))
+
+
 def _short(exc: BaseException, source: str | None = None) -> str:
     """One line of an exception's message, without a leading `source: `."""
     text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
@@ -578,7 +583,7 @@ class ViewerApp:
             self._write(getattr(g, f"w_{w}"), value=float(getattr(s.weights, w)))
         if s.backend in g.backend.options:
             self._write(g.backend, value=s.backend)
-        solvers = ("auto", *available_solvers(s.backend))
+        solvers = _solver_options(s.backend)
         self._write(g.solver, options=solvers)
         self._write(g.solver, value=s.solver if s.solver in solvers else "auto")
 
@@ -946,7 +951,7 @@ class ViewerApp:
         g, sim = self.gui, self.sim
         old = sim.settings
         if key == "backend":
-            solvers = ("auto", *available_solvers(str(g.backend.value)))
+            solvers = _solver_options(str(g.backend.value))
             self._write(g.solver, options=solvers)
             if g.solver.value not in solvers:
                 self._write(g.solver, value="auto")
@@ -1138,7 +1143,8 @@ class ViewerApp:
 
     def _readout(self, frame: Frame) -> str:
         rows = [
-            "| robot | status | solver | fallback | solve [ms] | slack [m/s] | clearance [m] |",
+            "| robot | status | solver | fallback | solve [ms] | slack now / horizon [m/s] "
+            "| clearance [m] |",
             "|---|---|---|---|---|---|---|",
         ]
         clearance = _clearances(frame)
@@ -1149,7 +1155,8 @@ class ViewerApp:
             status = ov.status if ov.status == "solved" else f"**{ov.status}**"
             rows.append(
                 f"| {frame.names[i]} | {status} | {ov.solver or '-'} | {fb} | "
-                f"{1e3 * ov.solve_time:.2f} | {ov.slack:.3g} | {clearance[i]:.2f} |"
+                f"{1e3 * ov.solve_time:.2f} | {ov.slack_first:.3g} / {ov.slack:.3g} | "
+                f"{clearance[i]:.2f} |"
             )
         k = frame.step
         n_coll = self._collision_counts[min(k, len(self._collision_counts) - 1)]

@@ -196,6 +196,9 @@ class RobotOverlay:
     solve_time: float
     build_time: float
     slack: float
+    """Slack used over the horizon, summed over sources [m/s]."""
+    slack_first: float
+    """Slack of the first rows, those on the velocity about to be applied [m/s]."""
 
     @property
     def n_sources(self) -> int:
@@ -240,4 +243,21 @@ def overlay_from_result(result, model, steps_count: int = 3) -> RobotOverlay:
         solve_time=float(result.solve_time),
         build_time=float(result.build_time),
         slack=float(np.sum(result.slack)) if np.size(result.slack) else 0.0,
+        slack_first=_first_row_slack(result),
     )
+
+
+def _first_row_slack(result) -> float:
+    """Sum of the slack of the first rows [m/s].
+
+    `StepResult.slack_first` where the library reports it, else the positive violation of
+    the returned plan on the rows of step 0.
+    """
+    first = getattr(result, "slack_first", None)
+    if first is not None:
+        return float(np.sum(first)) if np.size(first) else 0.0
+    hp = result.halfplanes
+    used = int(hp.used)
+    if used == 0:
+        return 0.0
+    return float(np.sum(np.maximum(hp.violation[0, :used], 0.0)))

@@ -3,21 +3,105 @@ site_description: Velocity obstacles inside distributed MPC for formation contro
 repo_name: vompc-edu
 docs_dir: docs
 strict: true
+
+# Figures and executed notebooks are generated from the library, never committed:
+# scripts/docs_hooks.py draws stale figures, executes stale notebooks and serves both
+# from build/docs-generated/ as images/ and notebooks/ (see docs/notebooks/index.md).
+hooks:
+  - scripts/docs_hooks.py
+
 theme:
   name: material
   features:
     - navigation.sections
+    - navigation.top
     - content.code.copy
+  palette:
+    primary: indigo
+
+plugins:
+  - search
+  - mkdocs-jupyter:
+      include: ["*.ipynb"]
+      execute: false
+      allow_errors: false
+      include_source: true
+      cache: false
+      # MathJax 3 is loaded for every page below; this keeps nbconvert from also loading
+      # MathJax 2 on notebook pages.
+      custom_mathjax_url: "data:text/javascript,"
+  - mkdocstrings:
+      default_handler: python
+      handlers:
+        python:
+          paths: [.]
+          options:
+            docstring_style: numpy
+            show_source: false
+            show_root_heading: true
+            show_root_full_path: true
+            members_order: source
+            show_signature_annotations: false
+            separate_signature: true
+            merge_init_into_class: true
+            filters: ["!^_"]
+
 markdown_extensions:
   - admonition
+  - attr_list
+  - footnotes
   - tables
   - toc:
       permalink: true
   - pymdownx.arithmatex:
       generic: true
+  - pymdownx.details
+  - pymdownx.snippets
   - pymdownx.superfences
+  - pymdownx.highlight
+  - pymdownx.inlinehilite
+
 extra_javascript:
+  - javascripts/mathjax.js
   - https://cdn.jsdelivr.net/npm/mathjax@3/es5/tex-mml-chtml.js
+
 nav:
   - Home: index.md
+  - Getting started: getting-started.md
+  - The viewer: viewer.md
+  - Theory:
+      - theory/index.md
+      - Robot model: theory/model.md
+      - Velocity obstacles and OCA: theory/velocity-obstacles.md
+      - MPC as a QP: theory/mpc-qp.md
+      - Successive linearisation: theory/successive-linearisation.md
+      - Distributed formation control: theory/formation.md
+  - Paper to code: paper-to-code.md
   - Scenario file format: scenario-format.md
+  - Solvers and backends: solvers.md
+  - Benchmarks: benchmarks.md
+  - Parameter sweeps: sweeps.md
+  - Reproducing the paper: reproducing.md
+  - Notebooks:
+      - notebooks/index.md
+      - 1 Velocity obstacles: notebooks/01_velocity_obstacles.ipynb
+      - 2 MPC as a QP: notebooks/02_mpc_as_qp.ipynb
+      - 3 Successive linearisation: notebooks/03_successive_linearisation.ipynb
+      - 4 Formation tracking: notebooks/04_formation_tracking.ipynb
+      - 5 VO-MPC with moving obstacles: notebooks/05_vompc_moving_obstacles.ipynb
+      - 6 Solvers compared: notebooks/06_solvers_compared.ipynb
+  - API reference:
+      - api/index.md
+      - vompc_edu.geometry: api/geometry.md
+      - vompc_edu.models: api/models.md
+      - vompc_edu.formation: api/formation.md
+      - vompc_edu.settings: api/settings.md
+      - vompc_edu.qp: api/qp.md
+      - vompc_edu.backends: api/backends.md
+      - vompc_edu.mpc: api/mpc.md
+      - vompc_edu.baselines: api/baselines.md
+      - vompc_edu.scenario: api/scenario.md
+      - vompc_edu.sim: api/sim.md
+      - vompc_edu.metrics: api/metrics.md
+      - vompc_edu.plots: api/plots.md
+      - vompc_edu.cli: api/cli.md

@@ -1,0 +1,167 @@
+"""The documentation site: every page in the nav, every named object real, every figure drawn.
+
+`mkdocs build --strict` (the last step of `make test`) checks links and the nav against the
+files; these tests check what it cannot: that the paper-to-code map and the other pages name
+objects that exist, that the map covers every numbered equation and Algorithm 1's lines, and
+that the figure script draws every image the pages show.
+"""
+
+import dataclasses
+import importlib
+import importlib.util
+import inspect
+import json
+import os
+import pkgutil
+import re
+from pathlib import Path
+
+import pytest
+import yaml
+
+os.environ.setdefault("MPLBACKEND", "Agg")
+
+ROOT = Path(__file__).resolve().parents[1]
+DOCS = ROOT / "docs"
+# pages written alongside other parts of the project (they may hold other names)
+OWN_PAGES = sorted(
+    p
+    for p in DOCS.rglob("*.md")
+    if p.relative_to(DOCS).as_posix()
+    not in {"viewer.md", "sweeps.md", "benchmarks.md", "scenario-format.md"}
+)
+
+
+def _load_hooks():
+    spec = importlib.util.spec_from_file_location("docs_hooks", ROOT / "scripts" / "docs_hooks.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+hooks = _load_hooks()
+
+
+def resolve(dotted: str) -> None:
+    """Import `dotted` (module, then attributes); raise AssertionError naming what is missing.
+
+    An attribute may also be a dataclass field without a default or an attribute set on
+    `self` in the class's source: both exist on every instance but not on the class.
+    """
+    parts = dotted.split(".")
+    obj, i = None, len(parts)
+    while i > 0:
+        try:
+            obj = importlib.import_module(".".join(parts[:i]))
+            break
+        except ModuleNotFoundError:
+            i -= 1
+    assert obj is not None, f"{dotted}: no module"
+    for k, attr in enumerate(parts[i:], start=i):
+        if hasattr(obj, attr):
+            obj = getattr(obj, attr)
+            continue
+        last = k == len(parts) - 1
+        if inspect.isclass(obj) and last:
+            if dataclasses.is_dataclass(obj) and attr in {f.name for f in dataclasses.fields(obj)}:
+                return
+            if re.search(rf"self\.{attr}\b\s*(:[^=]*)?=", inspect.getsource(obj)):
+                return
+        raise AssertionError(f"{dotted}: {'.'.join(parts[:k])} has no attribute {attr!r}")
+
+
+def _names(text: str) -> set[str]:
+    return set(re.findall(r"`(vompc_edu(?:\.\w+)+)`", text))
+
+
+def test_resolve_rejects_a_missing_name():
+    resolve("vompc_edu.geometry.oca_halfplane")
+    resolve("vompc_edu.qp.StageData.reference")
+    with pytest.raises(AssertionError):
+        resolve("vompc_edu.geometry.no_such_function")
+    with pytest.raises(AssertionError):
+        resolve("vompc_edu.mpc.StepResult.no_such_field")
+
+
+def test_paper_to_code_map_names_real_objects():
+    names = _names((DOCS / "paper-to-code.md").read_text())
+    assert len(names) > 50
+    for name in sorted(names):
+        resolve(name)
+
+
+@pytest.mark.parametrize("page", OWN_PAGES, ids=lambda p: p.relative_to(DOCS).as_posix())
+def test_page_names_real_objects(page):
+    for name in sorted(_names(page.read_text())):
+        resolve(name)
+
+
+def test_paper_to_code_map_covers_every_equation_and_algorithm_line():
+    text = (DOCS / "paper-to-code.md").read_text()
+    equations, algorithm = text.split("## Algorithm 1")
+    rows = set(re.findall(r"^\| \((\d+)\) \|", equations, flags=re.M))
+    assert rows == {str(n) for n in range(1, 15)}
+    lines = re.findall(r"^\| (\d) \|", algorithm.split("## Figures")[0], flags=re.M)
+    assert lines == [str(n) for n in range(1, 8)]
+    assert "## Where the toolkit departs from the paper" in text
+
+
+def _nav_entries(node):
+    if isinstance(node, str):
+        yield node
+    elif isinstance(node, list):
+        for item in node:
+            yield from _nav_entries(item)
+    elif isinstance(node, dict):
+        for value in node.values():
+            yield from _nav_entries(value)
+
+
+def test_every_page_is_in_the_nav_and_every_nav_entry_exists():
+    config = yaml.safe_load((ROOT / "mkdocs.yml").read_text())
+    nav = set(_nav_entries(config["nav"]))
+    pages = {p.relative_to(DOCS).as_posix() for p in DOCS.rglob("*.md")}
+    assert pages <= nav, f"pages missing from the nav: {sorted(pages - nav)}"
+    generated = {f"notebooks/{p.name}" for p in hooks.notebook_sources()}
+    missing = nav - pages - generated
+    assert not missing, f"nav entries without a page: {sorted(missing)}"
+    assert generated <= nav, "every lecture notebook is in the nav"
+
+
+def test_every_module_has_an_api_page():
+    import vompc_edu
+
+    modules = [m.name for m in pkgutil.iter_modules(vompc_edu.__path__)]
+    for name in modules:
+        if name.startswith("_") or name == "viewer":  # the viewer has its own guide
+            continue
+        page = DOCS / "api" / f"{name}.md"
+        assert page.is_file(), f"no API page for vompc_edu.{name}"
+        assert f"::: vompc_edu.{name}" in page.read_text()
+
+
+def test_stamp_changes_with_the_notebook_and_only_with_it(tmp_path):
+    source = hooks.notebook_sources()[0]
+    copy = tmp_path / source.name
+    copy.write_bytes(source.read_bytes())
+    assert hooks.notebook_stamp(copy) == hooks.notebook_stamp(source)
+    nb = json.loads(copy.read_text())
+    nb["cells"][0]["source"] = ["# changed\n"]
+    copy.write_text(json.dumps(nb))
+    assert hooks.notebook_stamp(copy) != hooks.notebook_stamp(source)
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(900)
+def test_figure_script_draws_every_image_and_table_the_pages_use():
+    # Into the site's generated directory, as `mkdocs build` would: no figure is drawn twice.
+    hooks.ensure_figures()
+    text = "\n".join(p.read_text() for p in DOCS.rglob("*.md"))
+    images = set(re.findall(r"\((?:\.\./)*images/([\w-]+\.png)\)", text))
+    assert images, "the pages show figures"
+    drawn = {p.name for p in hooks.IMAGES.glob("*.png")}
+    assert images <= drawn, f"not drawn by the script: {sorted(images - drawn)}"
+    snippets = set(re.findall(r'^--8<-- "([\w/.-]+)"', text, flags=re.M))
+    for snippet in snippets - {"notebook_times.md"}:  # the hook writes that one
+        assert (hooks.GENERATED / snippet).is_file(), f"{snippet} is not generated"
+    assert (hooks.IMAGES / ".stamp").read_text().strip() == hooks.figures_stamp()

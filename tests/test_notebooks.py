@@ -1,0 +1,121 @@
+"""The lecture notebooks: committed clean, built from the library, each runs top to bottom.
+
+Running a notebook writes its executed copy where the documentation site takes it from
+(`build/docs-generated/notebooks/`, see `scripts/docs_hooks.py`), so that `make test` executes
+every notebook once and `mkdocs build` afterwards only renders it.
+"""
+
+import ast
+import importlib
+import importlib.util
+import json
+import os
+import pkgutil
+from pathlib import Path
+
+import pytest
+
+os.environ.setdefault("MPLBACKEND", "Agg")
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _load_hooks():
+    spec = importlib.util.spec_from_file_location("docs_hooks", ROOT / "scripts" / "docs_hooks.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+hooks = _load_hooks()
+NOTEBOOKS = hooks.notebook_sources()
+IDS = [p.stem for p in NOTEBOOKS]
+
+
+def _cells(path, kind=None):
+    nb = json.loads(path.read_text(encoding="utf-8"))
+    return [c for c in nb["cells"] if kind is None or c["cell_type"] == kind]
+
+
+def _source(cell):
+    return "".join(cell["source"]) if isinstance(cell["source"], list) else cell["source"]
+
+
+def _library_names():
+    """Public functions and classes defined in vompc_edu's modules."""
+    import vompc_edu
+
+    names = set()
+    for info in pkgutil.iter_modules(vompc_edu.__path__):
+        if info.name.startswith("_") or info.name == "viewer":
+            continue
+        module = importlib.import_module(f"vompc_edu.{info.name}")
+        for name, obj in vars(module).items():
+            if name.startswith("_") or getattr(obj, "__module__", None) != module.__name__:
+                continue
+            if callable(obj):
+                names.add(name)
+    return names
+
+
+def test_the_six_lectures_are_there_in_order():
+    assert [p.name[:3] for p in NOTEBOOKS] == ["01_", "02_", "03_", "04_", "05_", "06_"]
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=IDS)
+def test_committed_notebook_has_no_outputs(path):
+    for cell in _cells(path, "code"):
+        assert cell["outputs"] == [], f"a code cell of {path.name} holds outputs"
+        assert cell["execution_count"] is None, f"a code cell of {path.name} was executed"
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=IDS)
+def test_notebook_opens_with_goals_and_math_and_ends_with_exercises(path):
+    markdown = [_source(c) for c in _cells(path, "markdown")]
+    opening = markdown[0]
+    assert opening.startswith("# "), "the first cell is the lecture's title"
+    assert "Learning goals" in opening
+    assert "$$" in opening, "the opening cell states the math"
+    headings = [line for text in markdown for line in text.splitlines() if line.startswith("## ")]
+    assert headings[-1] == "## Exercises"
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=IDS)
+def test_notebook_uses_the_library_and_redefines_none_of_it(path):
+    code = "\n".join(
+        "\n".join(line for line in _source(c).splitlines() if not line.lstrip().startswith("%"))
+        for c in _cells(path, "code")
+    )
+    tree = ast.parse(code)
+    imported = {
+        node.module
+        for node in ast.walk(tree)
+        if isinstance(node, ast.ImportFrom) and node.module
+    }
+    assert any(m.startswith("vompc_edu") for m in imported)
+    defined = {
+        node.name
+        for node in ast.walk(tree)
+        if isinstance(node, ast.FunctionDef | ast.ClassDef)
+    }
+    assert not defined & _library_names(), f"{path.name} redefines {defined & _library_names()}"
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=IDS)
+def test_solution_cells_are_collapsed_and_tagged(path):
+    for cell in _cells(path, "code"):
+        if "solution" in cell["metadata"].get("tags", []):
+            assert cell["metadata"].get("jupyter", {}).get("source_hidden") is True
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(900)
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=IDS)
+def test_notebook_runs_top_to_bottom(path):
+    hooks.execute_notebook(path)
+    executed = hooks.executed_path(path)
+    assert hooks.is_fresh(path), "the executed copy carries the notebook's and library's stamp"
+    outputs = [o for c in _cells(executed, "code") for o in c["outputs"]]
+    assert not [o for o in outputs if o["output_type"] == "error"]
+    figures = [o for o in outputs if "image/png" in o.get("data", {})]
+    assert figures, f"{path.name} draws no figure"

@@ -53,8 +53,10 @@ def _library_files() -> list[Path]:
 
 def _digest(extra: list[Path]) -> str:
     h = hashlib.sha256()
-    for path in [*_library_files(), *extra]:
-        h.update(str(path.relative_to(ROOT)).encode())
+    named = [(str(p.relative_to(LIBRARY)), p) for p in _library_files()]
+    named += [(Path(p).name, Path(p)) for p in extra]
+    for name, path in named:
+        h.update(name.encode())
         h.update(b"\0")
         h.update(path.read_bytes())
         h.update(b"\0")

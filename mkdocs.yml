@@ -80,7 +80,7 @@ nav:
   - Scenario file format: scenario-format.md
   - Solvers and backends: solvers.md
   - Benchmarks: benchmarks.md
-  - Parameter sweeps: sweeps.md
+  - Sweeps and Monte Carlo studies: sweeps.md
   - Reproducing the paper: reproducing.md
   - Notebooks:
       - notebooks/index.md

@@ -12,8 +12,9 @@ Three backends solve the same QP (`vompc_edu.qp`):
 
 Every unit returns a `QPSolution` and never raises for a numerical failure: it reports a
 status. Inputs are checked finite before a solve; the answer is checked finite and
-feasible within `FEASIBILITY_TOL` after it. `"auto"` picks DAQP on the condensed form when
-the dense problem is small, PIQP on the sparse form otherwise.
+feasible within `FEASIBILITY_TOL` after it. On the direct backend `"auto"` is DAQP on the
+condensed form with slack variables added on demand, handing over to PIQP on the sparse
+form when a step needs many slacks; on qpsolvers it is PIQP, on cvxpy Clarabel.
 """
 
 from __future__ import annotations
@@ -36,7 +37,6 @@ from vompc_edu.qp import (
 )
 
 __all__ = [
-    "AUTO_DENSE_LIMIT",
     "FEASIBILITY_TOL",
     "QPSolution",
     "QPSolver",
@@ -49,9 +49,6 @@ __all__ = [
 
 FEASIBILITY_TOL = 1e-4
 """Largest accepted constraint violation of a returned point, relative to `1 + |rhs|`."""
-
-AUTO_DENSE_LIMIT = 100
-"""`"auto"` uses the dense (condensed) form up to this many variables `N nu + M`."""
 
 
 class UnknownSolverError(ValueError):
@@ -125,13 +122,11 @@ class QPSolver:
     def solve(self, stage: StageData) -> QPSolution:
         """Assemble, check, solve, check; a failure is a status, not an exception."""
         t0 = time.perf_counter()
-        try:
-            stage.check_finite()
-        except ValueError:
-            return self._result("non_finite_input")
         qp = self.assembler.assemble(stage)
         self.last_qp = qp
         t1 = time.perf_counter()
+        if not (qp.is_finite() and np.isfinite(stage.x0.sum())):
+            return self._result("non_finite_input", assemble_time=t1 - t0)
         try:
             z, status, iterations = self._solve_qp(qp)
         except Exception as exc:  # a solver binding may raise anything
@@ -176,40 +171,125 @@ def check_point(qp: QuadraticProgram, z: np.ndarray) -> str:
 # ----------------------------------------------------------------------------- direct
 
 
+_DAQP_STATUS = {
+    -1: "infeasible",
+    -2: "cycling",
+    -3: "unbounded",
+    -4: "max_iter",
+    -5: "nonconvex",
+    -6: "overdetermined_initial_set",
+}
+
+
+def _daqp_sense(lam: np.ndarray) -> np.ndarray:
+    """DAQP's warm-start flags from multipliers: active (1), and lower bound active (+2)."""
+    sense = np.zeros(lam.size, dtype=np.int32)
+    sense[lam > 0] = 1
+    sense[lam < 0] = 3
+    return sense
+
+
 class DaqpDirect(QPSolver):
-    """DAQP (dual active set) on the condensed form, warm-started from the last active set."""
+    r"""DAQP (dual active set) on the condensed form, with slack variables added on demand.
+
+    The soft QP has one slack per OCA row, most of them zero at the optimum, and a dense
+    solver pays for every variable. So the unit solves the QP with only a working set
+    $\mathcal S$ of slack variables (the others fixed at zero) and checks the exact-penalty
+    certificate of the full problem: a slack $s_j \notin \mathcal S$ may stay at zero
+    exactly when its rows' multipliers satisfy $\sum_{r \to j} \lambda_r \le \rho$
+    (stationarity in $s_j$ with $\mu_j = \rho - \sum \lambda_r \ge 0$). Slacks that fail
+    the test join $\mathcal S$ and the QP is solved again; when none fail, the point with
+    $s_j = 0$ outside $\mathcal S$ satisfies the KKT conditions of the full QP, so it is
+    its optimum. $\mathcal S$ starts from the slacks in use at the previous step; a working QP
+    that is infeasible adds the slacks of the first horizon step, then all of them.
+    """
 
     backend, name, form, module = "direct", "daqp", "condensed", "daqp"
-    description = "dual active-set, dense; condensed form; warm start from last active set"
+    description = "dual active-set, dense; condensed form; slacks added on demand, warm start"
+    max_rounds = 8
+    max_working: int | None = None
+    """Give up (status `"working_set_limit"`) when more slacks than this are needed."""
 
     def __init__(self, structure: QPStructure, time_limit: float | None = None) -> None:
         super().__init__(structure, time_limit)
-        self._sense: np.ndarray | None = None
+        self._working: np.ndarray = np.zeros(0, dtype=np.int64)
+        self._sense: dict[int, np.ndarray] = {}
+        self._columns = structure.slack_columns()
 
-    def _solve_qp(self, qp):
+    def _solve_working(self, qp, working: np.ndarray, opts: dict):
         import daqp
 
-        bupper = np.concatenate([qp.ub, qp.h])
-        blower = np.concatenate([qp.lb, np.full(qp.h.size, -1e30)])
-        bupper[~np.isfinite(bupper)] = 1e30
-        sense = self._sense if self._sense is not None else np.zeros(bupper.size, dtype=np.int32)
+        nU = self.structure.n_inputs
+        k = working.size
+        n = nU + k
+        H = np.zeros((n, n))
+        H[:nU, :nU] = qp.P[:nU, :nU]
+        idx = np.arange(nU, n)
+        H[idx, idx] = self.structure.weights.slack_quadratic
+        f = np.empty(n)
+        f[:nU] = qp.q[:nU]
+        f[nU:] = self.structure.weights.slack
+        m = qp.h.size
+        A = np.zeros((m, n))
+        A[:, :nU] = qp.G[:, :nU]
+        if k:
+            rows = np.flatnonzero(np.isin(self._columns, working))
+            position = np.searchsorted(working, self._columns[rows])
+            A[rows, nU + position] = -1.0
+        bupper = np.concatenate([qp.ub[:nU], np.full(k, 1e30), qp.h])
+        blower = np.concatenate([qp.lb[:nU], np.zeros(k), np.full(m, -1e30)])
+        sense = self._sense.get(k)
+        if sense is None or sense.size != bupper.size:
+            sense = np.zeros(bupper.size, dtype=np.int32)
+        x, _fval, exitflag, info = daqp.solve(H, f, A, bupper, blower, sense, **opts)
+        iterations = info.get("iterations") if isinstance(info, dict) else None
+        lam = info.get("lam") if isinstance(info, dict) else None
+        return x, exitflag, iterations, lam
+
+    def _solve_qp(self, qp):
+        st = self.structure
+        nU, nS = st.n_inputs, st.n_slack
         opts = {} if self.time_limit is None else {"time_limit": float(self.time_limit)}
-        x, _fval, exitflag, info = daqp.solve(qp.P, qp.q, qp.G, bupper, blower, sense, **opts)
-        if exitflag == 1 or exitflag == 2:
-            lam = info.get("lam")
-            if lam is not None and lam.size == bupper.size:
-                self._sense = np.where(lam != 0, 1, 0).astype(np.int32)
-            return x, "solved", info.get("iterations")
-        self._sense = None
-        status = {
-            -1: "infeasible",
-            -2: "cycling",
-            -3: "unbounded",
-            -4: "max_iter",
-            -5: "non_finite_input",
-            -6: "time_limit",
-        }.get(exitflag, f"exitflag {exitflag}")
-        return None, status, info.get("iterations") if isinstance(info, dict) else None
+        working = self._working[self._working < nS]
+        iterations = 0
+        tried_first_step = False
+        for _ in range(self.max_rounds):
+            x, flag, its, lam = self._solve_working(qp, working, opts)
+            iterations += its or 0
+            if flag in (1, 2) and lam is not None:
+                self._sense[working.size] = _daqp_sense(lam)
+                row_lam = lam[nU + working.size :]
+                pull = np.bincount(self._columns, weights=np.maximum(row_lam, 0.0), minlength=nS)
+                pull[working] = 0.0
+                extra = np.flatnonzero(pull > st.weights.slack * (1.0 + 1e-9))
+                if extra.size == 0:
+                    z = np.zeros(nU + nS)
+                    z[:nU] = x[:nU]
+                    z[nU + working] = x[nU:]
+                    # next step starts from the slacks in use now, not from every slack tried
+                    self._working = working[x[nU:] > 1e-9]
+                    return z, "solved", iterations
+                working = np.union1d(working, extra)
+                if self.max_working is not None and working.size > self.max_working:
+                    self._working = np.zeros(0, dtype=np.int64)
+                    return None, "working_set_limit", iterations
+                continue
+            if flag == -1 and working.size < nS:
+                if self.max_working is not None and tried_first_step:
+                    self._working = np.zeros(0, dtype=np.int64)
+                    return None, "working_set_limit", iterations
+                if not tried_first_step:
+                    first = np.unique(self._columns[: st.slots])
+                    working = np.union1d(working, first)
+                    tried_first_step = True
+                else:
+                    working = np.arange(nS)
+                continue
+            self._working = np.zeros(0, dtype=np.int64)
+            self._sense.clear()
+            return None, _DAQP_STATUS.get(flag, f"exitflag {flag}"), iterations
+        self._working = working
+        return None, "max_iter", iterations
 
 
 class OsqpDirect(QPSolver):
@@ -451,9 +531,50 @@ def _cvxpy_unit(solver: str) -> type[QPSolver]:
     return type(f"Cvxpy_{solver}", (CvxpyUnit,), {"name": solver})
 
 
+class AutoDirect(QPSolver):
+    """DAQP with slacks on demand while few slacks are active, PIQP on the sparse form beyond.
+
+    Most control steps need no slack or a few (DAQP on a small dense QP, tens of
+    microseconds); in a tight encounter many rows may need slack, and the dense QP grows
+    with every one while the sparse form does not. The step's result names the solver that
+    produced it.
+    """
+
+    backend, name, form, module = "direct", "auto", "condensed", "daqp"
+    description = "daqp with slacks on demand; piqp (sparse) when many slacks are active"
+
+    def __init__(self, structure: QPStructure, time_limit: float | None = None) -> None:
+        self.structure = structure
+        self.time_limit = time_limit
+        self.dense = DaqpDirect(structure, time_limit)
+        self.dense.max_working = max(8, 2 * structure.slots)
+        self.sparse = PiqpDirect(structure, time_limit)
+        self.assembler = self.dense.assembler
+        self.last_qp = None
+
+    @classmethod
+    def installed(cls) -> bool:
+        """Both DAQP and PIQP are needed."""
+        return _installed("daqp") and _installed("piqp")
+
+    def solve(self, stage: StageData) -> QPSolution:
+        """DAQP first; PIQP on the sparse form when DAQP gives up or fails."""
+        first = self.dense.solve(stage)
+        self.last_qp = self.dense.last_qp
+        if first.found:
+            return first
+        second = self.sparse.solve(stage)
+        second.assemble_time += first.assemble_time
+        second.solve_time += first.solve_time
+        self.last_qp = self.sparse.last_qp
+        return second
+
+
 # --------------------------------------------------------------------------- registry
 
-_DIRECT: dict[str, type[QPSolver]] = {u.name: u for u in (DaqpDirect, OsqpDirect, PiqpDirect)}
+_DIRECT: dict[str, type[QPSolver]] = {
+    u.name: u for u in (AutoDirect, DaqpDirect, OsqpDirect, PiqpDirect)
+}
 
 
 def available_solvers(backend: str = "direct") -> tuple[str, ...]:
@@ -497,10 +618,11 @@ def resolve_solver(backend: str, solver: str, structure: QPStructure) -> str:
     """The concrete solver name for `solver` (which may be `"auto"`), or UnknownSolverError."""
     names = available_solvers(backend)
     if solver == "auto":
-        dense_size = structure.n_inputs + structure.slots
-        preferred = ("daqp", "piqp", "osqp") if dense_size <= AUTO_DENSE_LIMIT else ("piqp", "osqp")
-        if backend == "cvxpy":
-            preferred = ("clarabel", "piqp", "osqp")
+        preferred = {
+            "direct": ("auto", "piqp", "daqp", "osqp"),
+            "qpsolvers": ("piqp", "clarabel", "osqp"),
+            "cvxpy": ("clarabel", "piqp", "osqp"),
+        }[backend]
         for name in preferred:
             if name in names:
                 return name

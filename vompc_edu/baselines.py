@@ -177,7 +177,7 @@ class ORCAController:
         Breg = np.sqrt(reg)[:, None] * B
         H = 2.0 * (J.T @ J + Breg.T @ Breg + 1e-6 * np.eye(model.nu))
         f = 2.0 * (J.T @ r + Breg.T @ (np.sqrt(reg) * x_bar))
-        bound = model.input_bound
+        bound = np.array(model.input_bound, dtype=float)
         u, _f, flag, _info = daqp.solve(
             H, f, np.zeros((0, model.nu)), bound, -bound, np.zeros(model.nu, np.int32)
         )
@@ -248,6 +248,7 @@ class ORCAController:
             fallback="none" if status == "solved" else "brake",
             halfplanes=hp,
             slack=slack,
+            slack_first=slack,
             objective=float(np.sum((v_des - v_pref) ** 2)),
             solve_time=t2 - t1,
             build_time=t1 - t0,

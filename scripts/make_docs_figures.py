@@ -242,7 +242,7 @@ def _paper_step(t_stop: float = 25.0, robot: int = 2):
 
 @figure
 def fig_vo_horizon_rows(out: Path) -> list[Path]:
-    sim, i = _paper_step(19.0, robot=1)
+    sim, i = _paper_step(24.5, robot=2)
     result = sim.solve()[i]
     model = sim.model
     w = model.world_velocity(result.states)
@@ -442,6 +442,8 @@ def metrics_table(metrics: dict, out: Path, name: str) -> Path:
         ("largest input [N]", lambda m: f"{m.max_abs_input:.2f}"),
         ("slack used [m/s], robot-steps with slack",
          lambda m: f"{m.slack_total:.2f}, {m.steps_with_slack}"),
+        ("first-row slack [m/s], robot-steps with it",
+         lambda m: f"{m.slack_first_total:.3f}, {m.steps_with_first_slack}"),
         ("median solve time [ms]", lambda m: f"{1e3 * m.solve_time_median:.2f}"),
     ]
     header = "| | " + " | ".join(CONTROLLER_NAMES[k] for k in metrics) + " |"
@@ -489,7 +491,7 @@ def fig_paper_obstacles(out: Path) -> list[Path]:
     for ax, kind in zip(axes, logs, strict=True):
         plots.plot_distances(table[kind], ax=ax)
         ax.set_ylim(0.0, 3.0)
-        ax.set_xlim(10.0, 45.0)
+        ax.set_xlim(10.0, 50.0)
     paths.append(_save(fig, out, "paper_compare_distances"))
     fig = Figure(figsize=(15, 4.6), layout="constrained")
     axes = fig.subplots(1, 3)

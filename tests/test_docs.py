@@ -156,7 +156,7 @@ def test_stamp_changes_with_the_notebook_and_only_with_it(tmp_path):
 def test_figure_script_draws_every_image_and_table_the_pages_use():
     # Into the site's generated directory, as `mkdocs build` would: no figure is drawn twice.
     hooks.ensure_figures()
-    text = "\n".join(p.read_text() for p in DOCS.rglob("*.md"))
+    text = "\n".join(p.read_text() for p in OWN_PAGES)
     images = set(re.findall(r"\((?:\.\./)*images/([\w-]+\.png)\)", text))
     assert images, "the pages show figures"
     drawn = {p.name for p in hooks.IMAGES.glob("*.png")}

@@ -130,7 +130,11 @@ def execute_notebook(source: Path, dest: Path | None = None) -> float:
         resources={"metadata": {"path": str(source.parent)}},
     )
     start = time.perf_counter()
-    client.execute(env=kernel_environment())
+    # The kernel's own stdout and stderr (solver banners, transport warnings) stay quiet;
+    # cell outputs and errors come through the messaging protocol.
+    client.execute(
+        env=kernel_environment(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
     seconds = time.perf_counter() - start
     nb.metadata[STAMP_KEY] = {"stamp": stamp, "seconds": round(seconds, 2)}
     dest.parent.mkdir(parents=True, exist_ok=True)
@@ -164,12 +168,15 @@ def ensure_figures(out: Path = IMAGES) -> bool:
     stamp = figures_stamp()
     if stamp_file.is_file() and stamp_file.read_text().strip() == stamp:
         return False
-    subprocess.run(
+    done = subprocess.run(
         [sys.executable, str(FIGURE_SCRIPT), "--out", str(out)],
-        check=True,
         env=kernel_environment(),
         cwd=ROOT,
+        capture_output=True,
+        text=True,
     )
+    if done.returncode:
+        raise subprocess.CalledProcessError(done.returncode, done.args, done.stdout, done.stderr)
     stamp_file.write_text(stamp + "\n")
     return True
 
@@ -221,7 +228,7 @@ def on_pre_build(config, **kwargs) -> None:
         ensure_figures()
     except subprocess.CalledProcessError as exc:
         message = f"scripts/make_docs_figures.py failed with exit code {exc.returncode}"
-        raise PluginError(message) from exc
+        raise PluginError(f"{message}:\n{exc.stderr}") from exc
     try:
         ensure_notebooks()
     except Exception as exc:  # nbclient reports a failing cell with its traceback

@@ -165,3 +165,19 @@ def test_figure_script_draws_every_image_and_table_the_pages_use():
     for snippet in snippets - {"notebook_times.md"}:  # the hook writes that one
         assert (hooks.GENERATED / snippet).is_file(), f"{snippet} is not generated"
     assert (hooks.IMAGES / ".stamp").read_text().strip() == hooks.figures_stamp()
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(600)
+@pytest.mark.parametrize(
+    "page",
+    [p for p in OWN_PAGES if "```python" in p.read_text()],
+    ids=lambda p: p.relative_to(DOCS).as_posix(),
+)
+def test_python_examples_in_the_page_run(page, tmp_path, monkeypatch):
+    # The blocks of one page run in order in one namespace, as a reader would paste them.
+    monkeypatch.chdir(tmp_path)
+    blocks = re.findall(r"```python\n(.*?)```", page.read_text(), flags=re.S)
+    namespace: dict = {}
+    for block in blocks:
+        exec(compile(block, f"{page.name}: example", "exec"), namespace)

@@ -45,7 +45,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path("docs/images/viewer.png"))
     parser.add_argument("--scenario", default="paper_obstacles")
-    parser.add_argument("--time", type=float, default=21.0, help="simulated time [s]")
+    parser.add_argument("--time", type=float, default=27.0, help="simulated time [s]")
     parser.add_argument("--robot", default="asr2", help="robot whose overlays are drawn")
     parser.add_argument("--width", type=int, default=1280)
     parser.add_argument("--height", type=int, default=800)

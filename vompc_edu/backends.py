@@ -201,8 +201,9 @@ class DaqpDirect(QPSolver):
     (stationarity in $s_j$ with $\mu_j = \rho - \sum \lambda_r \ge 0$). Slacks that fail
     the test join $\mathcal S$ and the QP is solved again; when none fail, the point with
     $s_j = 0$ outside $\mathcal S$ satisfies the KKT conditions of the full QP, so it is
-    its optimum. $\mathcal S$ starts from the slacks in use at the previous step; a working QP
-    that is infeasible adds the slacks of the first horizon step, then all of them.
+    its optimum. $\mathcal S$ starts from the slacks in use at the previous step. When a
+    working QP is infeasible, a phase-one QP with one slack per source (small and always
+    feasible) tells which rows cannot hold, and their slacks join $\mathcal S$.
     """
 
     backend, name, form, module = "direct", "daqp", "condensed", "daqp"
@@ -217,11 +218,11 @@ class DaqpDirect(QPSolver):
         self._sense: dict[int, np.ndarray] = {}
         self._columns = structure.slack_columns()
 
-    def _solve_working(self, qp, working: np.ndarray, opts: dict):
+    def _solve_working(self, qp, row_slack: np.ndarray, k: int, opts: dict):
+        """Solve with `k` slack variables; row `r` uses slack `row_slack[r]` (-1: none)."""
         import daqp
 
         nU = self.structure.n_inputs
-        k = working.size
         n = nU + k
         H = np.zeros((n, n))
         H[:nU, :nU] = qp.P[:nU, :nU]
@@ -233,10 +234,8 @@ class DaqpDirect(QPSolver):
         m = qp.h.size
         A = np.zeros((m, n))
         A[:, :nU] = qp.G[:, :nU]
-        if k:
-            rows = np.flatnonzero(np.isin(self._columns, working))
-            position = np.searchsorted(working, self._columns[rows])
-            A[rows, nU + position] = -1.0
+        rows = np.flatnonzero(row_slack >= 0)
+        A[rows, nU + row_slack[rows]] = -1.0
         bupper = np.concatenate([qp.ub[:nU], np.full(k, 1e30), qp.h])
         blower = np.concatenate([qp.lb[:nU], np.zeros(k), np.full(m, -1e30)])
         sense = self._sense.get(k)
@@ -247,15 +246,40 @@ class DaqpDirect(QPSolver):
         lam = info.get("lam") if isinstance(info, dict) else None
         return x, exitflag, iterations, lam
 
+    def _row_slack(self, working: np.ndarray) -> np.ndarray:
+        """Each row's position in `working` (sorted slack indices), or -1."""
+        position = np.searchsorted(working, self._columns)
+        found = position < working.size
+        found[found] = working[position[found]] == self._columns[found]
+        return np.where(found, position, -1)
+
+    def _violated_by_phase_one(self, qp, opts: dict) -> np.ndarray | None:
+        """Slack indices of the rows a shared-slack solve cannot satisfy.
+
+        One slack per source shared by its rows keeps the QP small and always feasible; the
+        rows its optimum still violates are the ones that need their own slack.
+        """
+        st = self.structure
+        M = st.slots
+        shared = np.tile(np.arange(M), st.horizon)
+        x, flag, _its, _lam = self._solve_working(qp, shared, M, opts)
+        if flag not in (1, 2):
+            return None
+        U = x[: st.n_inputs]
+        violated = qp.G[:, : st.n_inputs] @ U - qp.h > 1e-9
+        return np.unique(self._columns[violated])
+
     def _solve_qp(self, qp):
         st = self.structure
         nU, nS = st.n_inputs, st.n_slack
         opts = {} if self.time_limit is None else {"time_limit": float(self.time_limit)}
         working = self._working[self._working < nS]
         iterations = 0
-        tried_first_step = False
+        phase_one_done = False
         for _ in range(self.max_rounds):
-            x, flag, its, lam = self._solve_working(qp, working, opts)
+            x, flag, its, lam = self._solve_working(
+                qp, self._row_slack(working), working.size, opts
+            )
             iterations += its or 0
             if flag in (1, 2) and lam is not None:
                 self._sense[working.size] = _daqp_sense(lam)
@@ -271,24 +295,19 @@ class DaqpDirect(QPSolver):
                     self._working = working[x[nU:] > 1e-9]
                     return z, "solved", iterations
                 working = np.union1d(working, extra)
-                if self.max_working is not None and working.size > self.max_working:
-                    self._working = np.zeros(0, dtype=np.int64)
-                    return None, "working_set_limit", iterations
-                continue
-            if flag == -1 and working.size < nS:
-                if self.max_working is not None and tried_first_step:
-                    self._working = np.zeros(0, dtype=np.int64)
-                    return None, "working_set_limit", iterations
-                if not tried_first_step:
-                    first = np.unique(self._columns[: st.slots])
-                    working = np.union1d(working, first)
-                    tried_first_step = True
-                else:
-                    working = np.arange(nS)
-                continue
-            self._working = np.zeros(0, dtype=np.int64)
-            self._sense.clear()
-            return None, _DAQP_STATUS.get(flag, f"exitflag {flag}"), iterations
+            elif flag == -1 and working.size < nS:
+                needed = None if phase_one_done else self._violated_by_phase_one(qp, opts)
+                phase_one_done = True
+                if needed is None or np.all(np.isin(needed, working)):
+                    needed = np.arange(nS)
+                working = np.union1d(working, needed)
+            else:
+                self._working = np.zeros(0, dtype=np.int64)
+                self._sense.clear()
+                return None, _DAQP_STATUS.get(flag, f"exitflag {flag}"), iterations
+            if self.max_working is not None and working.size > self.max_working:
+                self._working = np.zeros(0, dtype=np.int64)
+                return None, "working_set_limit", iterations
         self._working = working
         return None, "max_iter", iterations
 
@@ -550,7 +569,7 @@ class AutoDirect(QPSolver):
         self.structure = structure
         self.time_limit = time_limit
         self.dense = DaqpDirect(structure, time_limit)
-        self.dense.max_working = max(8, 2 * structure.slots)
+        self.dense.max_working = max(16, 4 * structure.slots)
         self.sparse = PiqpDirect(structure, time_limit)
         self.assembler = self.dense.assembler
         self.last_qp = None

@@ -1,4 +1,4 @@
-"""Velocity-obstacle geometry: half-planes, truncated VOs, escape vectors, OCA rows.
+r"""Velocity-obstacle geometry: half-planes, truncated VOs, escape vectors, OCA rows.
 
 This module is the geometric core of the VO-MPC controller (section III-B of the seed
 paper, eqs. 10-13). All quantities live in the 2-D world frame; positions are in [m],
@@ -11,10 +11,8 @@ Conventions
 * A half-plane is ``normal @ v <= offset`` with a unit ``normal``: the same rows as
   ``G x <= h`` in qpsolvers.
 * The truncated velocity obstacle of robot A induced by B over the horizon ``tau`` is
-  (eqs. 10-11)::
-
-      D(p, R)    = {q : |q - p| < R}                           (open disc)
-      VO(tau)    = {v : exists t in [0, tau] with t v in D(p_rel, R)},   R = r_a + r_b
+  (eqs. 10-11) $VO(\tau) = \{v : \exists t \in [0, \tau],\ t v \in D(p_{rel}, R)\}$ with
+  the open disc $D(p, R) = \{q : |q - p| < R\}$ and $R = r_a + r_b$.
 
   For ``|p_rel| > R`` it is the cone with apex at the origin tangent to
   ``D(p_rel, R)``, cut off by the circle of centre ``p_rel / tau`` and radius
@@ -30,11 +28,11 @@ Conventions
 
 Vectorisation
 -------------
-The batched functions (:func:`escape_vectors`, :func:`oca_rows`) broadcast over leading
+The batched functions (``escape_vectors``, ``oca_rows``) broadcast over leading
 axes ``(..., 2)``. Their core works on separate x and y component arrays with a few
 dozen numpy calls and no Python loop, since for the few dozen rows of an MPC step the
-per-call overhead dominates the cost. The scalar functions (:func:`escape_vector`,
-:func:`oca_halfplane`) are thin wrappers over the same core.
+per-call overhead dominates the cost. The scalar functions (``escape_vector``,
+``oca_halfplane``) are thin wrappers over the same core.
 """
 
 from __future__ import annotations
@@ -197,7 +195,7 @@ class HalfPlane:
     normal : array_like, shape (2,)
         Unit normal pointing *out of* the allowed set (towards the forbidden side).
         The raw constructor refuses a normal whose norm differs from 1 by more than
-        ``1e-9``; use :meth:`from_normal_offset` or :meth:`from_point_normal` to build
+        ``1e-9``; use ``from_normal_offset`` or ``from_point_normal`` to build
         one from a non-unit normal (they rescale the offset accordingly).
     offset : float
         Signed distance [m/s] of the boundary line from the origin along ``normal``.
@@ -206,7 +204,7 @@ class HalfPlane:
     -----
     The stored ``normal`` is a read-only copy, so a frozen half-plane is immutable.
     Equality is exact (same normal, same offset) and consistent with ``hash``; use
-    :meth:`isclose` to compare computed half-planes.
+    ``isclose`` to compare computed half-planes.
 
     In the seed paper's notation, eq. (13) reads
     ``(v_{t+1} - (v_t + u)) . n_paper <= 0``: ``n_paper`` is this ``normal`` and
@@ -359,9 +357,9 @@ class TruncatedVO:
 
     Notes
     -----
-    If ``|p_rel| < R`` (:attr:`overlapping`) then ``t = 0`` already gives a collision, so
-    the VO is the whole plane: it has no legs (:attr:`left_leg` and :attr:`right_leg` are
-    ``None``) and :meth:`boundary` is empty. For ``|p_rel| = R`` exactly the VO is the
+    If ``|p_rel| < R`` (``overlapping``) then ``t = 0`` already gives a collision, so
+    the VO is the whole plane: it has no legs (``left_leg`` and ``right_leg`` are
+    ``None``) and ``boundary`` is empty. For ``|p_rel| = R`` exactly the VO is the
     open half-plane ``{v : v . p_rel > 0}``; its legs are the two halves of the boundary
     line and the cut-off arc shrinks to the apex.
     """
@@ -421,7 +419,7 @@ class TruncatedVO:
 
     @property
     def left_leg(self) -> FloatArray | None:
-        """Unit direction of the left leg, or ``None`` when :attr:`overlapping`.
+        """Unit direction of the left leg, or ``None`` when ``overlapping``.
 
         "Left" is the counter-clockwise side seen from the apex looking along
         ``p_rel``: ``p_rel_hat`` rotated by ``+asin(R / |p_rel|)``.
@@ -439,7 +437,7 @@ class TruncatedVO:
         """Points [m/s] where the left and right legs touch the cut-off circle.
 
         They lie at distance ``sqrt(|p_rel|^2 - R^2) / tau`` from the apex; ``None``
-        when :attr:`overlapping`.
+        when ``overlapping``.
         """
         legs = self._legs()
         if legs is None:
@@ -472,7 +470,7 @@ class TruncatedVO:
         the cut-off arc (the side facing the apex) to the right tangent point, then out
         along the right leg. ``n_points`` points sample the arc; each leg contributes
         its two end points. Legs end at distance ``extent`` [m/s] from the apex (default:
-        twice the farthest point of the cut-off circle). When :attr:`overlapping` the
+        twice the farthest point of the cut-off circle). When ``overlapping`` the
         VO is the whole plane and the result is empty, shape ``(0, 2)``.
         """
         if int(n_points) < 2:
@@ -501,7 +499,7 @@ class TruncatedVO:
         return np.vstack([start, arc, end])
 
     def escape(self, v_rel: ArrayLike, dt: float) -> Escape:
-        """Escape vector of ``v_rel`` [m/s] from this VO (see :func:`escape_vector`)."""
+        """Escape vector of ``v_rel`` [m/s] from this VO (see ``escape_vector``)."""
         return escape_vector(self.p_rel, v_rel, self.radius, self.tau, dt)
 
 
@@ -532,7 +530,7 @@ class EscapeRows(NamedTuple):
 
 
 def _escape_core(px, py, vx, vy, radius, inv_tau: float, inv_dt: float):
-    """Escape vectors of eq. (12) on component arrays (see :func:`escape_vector`).
+    """Escape vectors of eq. (12) on component arrays (see ``escape_vector``).
 
     ``px, py`` (relative position [m]) and ``vx, vy`` (relative velocity [m/s]) are
     float arrays of one shape ``S`` with ``ndim >= 1``; ``radius`` [m] is a float or an
@@ -673,7 +671,7 @@ def escape_vectors(
     Returns
     -------
     EscapeRows
-        See :func:`escape_vector` for the math and the degenerate cases.
+        See ``escape_vector`` for the math and the degenerate cases.
     """
     p = _as_vec("p_rel", p_rel, batched=True)
     v = _as_vec("v_rel", v_rel, batched=True)
@@ -862,7 +860,7 @@ def oca_rows(
     Broadcasts ``p_a``, ``v_a``, ``p_b``, ``v_b`` (each ``(..., 2)``) over their leading
     axes, and ``radius``, ``responsibility`` (scalars or ``(...)`` arrays) against them;
     ``tau`` and ``dt`` are scalars. This is the call the MPC makes on the whole
-    horizon x obstacles grid at once. See :func:`oca_halfplane` for the math.
+    horizon x obstacles grid at once. See ``oca_halfplane`` for the math.
 
     Parameters
     ----------
@@ -931,17 +929,13 @@ def oca_halfplane(
     dt: float,
     responsibility: float = 1.0,
 ) -> HalfPlane:
-    """OCA half-plane of eq. (13): the constraint on robot A's next velocity ``v``.
+    r"""OCA half-plane of eq. (13): the constraint on robot A's next velocity ``v``.
 
     With ``(u, n)`` the escape vector and outward normal of ``v_rel = v_a - v_b`` from
-    the truncated VO of ``p_rel = p_b - p_a`` (:func:`escape_vector`), the allowed set is
-    RVO2's ORCA half-plane through ``v_a + responsibility * u``::
-
-        (v - (v_a + responsibility * u)) . n >= 0
-
-    returned in the ``normal @ v <= offset`` convention as::
-
-        normal = -n,    offset = -n . (v_a + responsibility * u)
+    the truncated VO of ``p_rel = p_b - p_a`` (``escape_vector``), the allowed set is
+    RVO2's ORCA half-plane through ``v_a + responsibility * u``,
+    $(v - (v_a + r u)) \cdot n \ge 0$, returned in the ``normal @ v <= offset`` convention
+    as ``normal = -n``, ``offset = -n . (v_a + responsibility * u)``.
 
     Sign mapping to the seed paper: eq. (13) writes
     ``(v_{t+1} - (v_t + u)) . n_paper <= 0``, so the paper's ``n_paper`` points *into*
@@ -963,7 +957,7 @@ def oca_halfplane(
     tau : float
         VO time horizon [s], positive.
     dt : float
-        Time step [s], positive (used when the discs overlap, see :func:`escape_vector`).
+        Time step [s], positive (used when the discs overlap, see ``escape_vector``).
     responsibility : float
         Share of ``u`` taken by A, in ``(0, 1]``.
 
@@ -1001,6 +995,6 @@ def oca_halfplanes(
     dt: float,
     responsibility: ArrayLike = 1.0,
 ) -> list[HalfPlane]:
-    """:func:`oca_rows` as a list of :class:`HalfPlane` (rows in C order), e.g. for drawing."""
+    """``oca_rows`` as a list of ``HalfPlane`` (rows in C order), e.g. for drawing."""
     g, h = oca_rows(p_a, v_a, p_b, v_b, radius, tau, dt, responsibility).stacked()
     return [HalfPlane(gk, float(hk)) for gk, hk in zip(g, h, strict=True)]

@@ -32,6 +32,12 @@ from vompc_edu.geometry import TruncatedVO, escape_vector, oca_halfplane  # noqa
 from vompc_edu.metrics import compute_metrics  # noqa: E402
 from vompc_edu.models import make_model  # noqa: E402
 from vompc_edu.mpc import VOMPCController  # noqa: E402
+from vompc_edu.plots import (  # noqa: E402
+    draw_arrow,
+    draw_halfplane,
+    draw_velocity_obstacle,
+    velocity_axes,
+)
 from vompc_edu.scenario import load_scenario  # noqa: E402
 from vompc_edu.settings import CostWeights, MPCSettings  # noqa: E402
 from vompc_edu.sim import Simulation, run_scenario  # noqa: E402
@@ -58,41 +64,8 @@ def _save(fig: Figure, out: Path, name: str) -> Path:
 # drawing helpers (matplotlib only; the geometry comes from vompc_edu.geometry)
 
 
-def draw_vo(ax, vo: TruncatedVO, shift=(0.0, 0.0), extent=10.0, color="tab:red", label=None):
-    """Fill the truncated VO `vo` translated by `shift` [m/s]."""
-    pts = vo.boundary(n_points=120, extent=extent) + np.asarray(shift, dtype=float)
-    ax.fill(pts[:, 0], pts[:, 1], color=color, alpha=0.18, lw=0, label=label)
-    ax.plot(pts[:, 0], pts[:, 1], color=color, lw=1.2)
-
-
-def draw_halfplane(ax, hp, size=10.0, color="tab:green", label=None, shade=True, ls="-"):
-    """Draw the boundary line of `hp` and hatch its forbidden side (`normal @ v > offset`)."""
-    p0, d, n = hp.boundary_point(), hp.boundary_direction(), hp.normal
-    a, b = p0 - size * d, p0 + size * d
-    ax.plot([a[0], b[0]], [a[1], b[1]], color=color, lw=1.5, ls=ls, label=label)
-    if shade:
-        poly = np.array([a, b, b + size * n, a + size * n])
-        ax.fill(poly[:, 0], poly[:, 1], color=color, alpha=0.10, hatch="//", lw=0)
-
-
-def arrow(ax, start, end, color="k", label=None, lw=1.5):
-    """A straight arrow from `start` to `end`."""
-    ax.add_patch(
-        FancyArrowPatch(tuple(start), tuple(end), arrowstyle="-|>", mutation_scale=12,
-                        color=color, lw=lw, label=label)
-    )
-
-
 def _velocity_axes(ax, lim, title):
-    ax.set_xlim(*lim[0])
-    ax.set_ylim(*lim[1])
-    ax.set_aspect("equal")
-    ax.axhline(0, color="0.8", lw=0.6)
-    ax.axvline(0, color="0.8", lw=0.6)
-    ax.set_xlabel("$v_x$ [m/s]")
-    ax.set_ylabel("$v_y$ [m/s]")
-    ax.set_title(title, fontsize=10)
-    ax.grid(True, alpha=0.2)
+    velocity_axes(ax, lim[0], lim[1], title)
 
 
 # The encounter drawn on the velocity-obstacle page: robot A at the origin moving right,
@@ -112,17 +85,31 @@ def fig_vo_position_space(out: Path) -> list[Path]:
     ax = fig.add_subplot()
     ax.add_patch(Circle(P_A, R_A, color="tab:blue", alpha=0.6, label="robot A, radius $r_A$"))
     ax.add_patch(Circle(P_B, R_B, color="0.4", alpha=0.6, label="obstacle B, radius $r_B$"))
-    ax.add_patch(Circle(P_B, R_A + R_B, fill=False, ls="--", color="tab:red",
-                        label="$D(p_B - p_A, r_A + r_B)$ around $p_B$"))
-    arrow(ax, P_A, P_A + 2 * V_A, color="tab:blue")
-    arrow(ax, P_B, P_B + 2 * V_B, color="0.3")
+    ax.add_patch(
+        Circle(
+            P_B,
+            R_A + R_B,
+            fill=False,
+            ls="--",
+            color="tab:red",
+            label="$D(p_B - p_A, r_A + r_B)$ around $p_B$",
+        )
+    )
+    draw_arrow(ax, P_A, P_A + 2 * V_A, color="tab:blue")
+    draw_arrow(ax, P_B, P_B + 2 * V_B, color="0.3")
     ax.annotate("$2 v_A$", P_A + 2 * V_A, xytext=(4, -12), textcoords="offset points")
     ax.annotate("$2 v_B$", P_B + 2 * V_B, xytext=(-6, 6), textcoords="offset points")
     # relative motion: A seen from B moves with v_A - v_B for TAU seconds
     t = np.linspace(0.0, TAU, 50)
     rel = P_A + t[:, None] * (V_A - V_B)
-    ax.plot(rel[:, 0], rel[:, 1], color="tab:purple", lw=1, ls=":",
-            label=r"$p_A + t\,(v_A - v_B)$, $0 \leq t \leq \tau$")
+    ax.plot(
+        rel[:, 0],
+        rel[:, 1],
+        color="tab:purple",
+        lw=1,
+        ls=":",
+        label=r"$p_A + t\,(v_A - v_B)$, $0 \leq t \leq \tau$",
+    )
     ax.set_aspect("equal")
     ax.set_xlim(-0.8, 5.2)
     ax.set_ylim(-1.0, 1.6)
@@ -130,8 +117,10 @@ def fig_vo_position_space(out: Path) -> list[Path]:
     ax.set_ylabel("y [m]")
     ax.legend(fontsize=7, loc="lower right")
     ax.grid(True, alpha=0.2)
-    ax.set_title("position space: A reaches B's disc within $\\tau$ if the relative path enters it",
-                 fontsize=9)
+    ax.set_title(
+        "position space: A reaches B's disc within $\\tau$ if the relative path enters it",
+        fontsize=9,
+    )
     return [_save(fig, out, "vo_position_space")]
 
 
@@ -142,36 +131,49 @@ def fig_vo_velocity_space(out: Path) -> list[Path]:
     cone = TruncatedVO(p_rel, radius, 1e4)  # tau -> infinity: the collision cone
     fig = Figure(figsize=(10, 4.4), layout="constrained")
     ax1, ax2 = fig.subplots(1, 2)
-    draw_vo(ax1, cone, color="0.5", label=r"collision cone ($\tau \to \infty$)")
-    draw_vo(ax1, vo, label=rf"truncated VO, $\tau$ = {TAU:g} s (eq. 11)")
-    ax1.add_patch(Circle(vo.cutoff_center, vo.cutoff_radius, fill=False, ls="--",
-                         color="tab:red", lw=0.8))
+    draw_velocity_obstacle(ax1, cone, color="0.5", label=r"collision cone ($\tau \to \infty$)")
+    draw_velocity_obstacle(ax1, vo, label=rf"truncated VO, $\tau$ = {TAU:g} s (eq. 11)")
+    ax1.add_patch(
+        Circle(vo.cutoff_center, vo.cutoff_radius, fill=False, ls="--", color="tab:red", lw=0.8)
+    )
     ax1.plot(*vo.cutoff_center, "r+")
-    ax1.annotate(r"$(p_B - p_A)/\tau$", vo.cutoff_center, xytext=(-30, 14),
-                 textcoords="offset points", fontsize=8)
+    ax1.annotate(
+        r"$(p_B - p_A)/\tau$",
+        vo.cutoff_center,
+        xytext=(-30, 14),
+        textcoords="offset points",
+        fontsize=8,
+    )
     # membership from the definition, sampled: agrees with the drawn boundary
     g = np.linspace(-0.4, 1.2, 161)
     grid = np.stack(np.meshgrid(g, g - 0.4), axis=-1)
     inside = vo.contains(grid)
-    ax1.scatter(grid[inside][::23, 0], grid[inside][::23, 1], s=1, color="tab:red", alpha=0.5,
-                label="sampled `contains(v)` (the definition)")
+    ax1.scatter(
+        grid[inside][::23, 0],
+        grid[inside][::23, 1],
+        s=1,
+        color="tab:red",
+        alpha=0.5,
+        label="sampled `contains(v)` (the definition)",
+    )
     ax1.plot(*v_rel, "ko")
     ax1.annotate(r"$v_A - v_B$", v_rel, xytext=(6, -14), textcoords="offset points")
     _velocity_axes(ax1, ((-0.4, 1.2), (-0.6, 0.8)), "relative velocity space")
     ax1.legend(fontsize=7, loc="lower left")
 
     # escape vectors for three relative velocities: inside (cut-off), inside (leg), outside
-    draw_vo(ax2, vo)
+    draw_velocity_obstacle(ax2, vo)
     cases = [np.array([0.44, 0.07]), v_rel, np.array([0.5, 0.35])]
     for v in cases:
         esc = escape_vector(p_rel, v, radius, TAU, DT)
         ax2.plot(*v, "ko", ms=4)
-        arrow(ax2, v, v + esc.u, color="tab:purple")
+        draw_arrow(ax2, v, v + esc.u, color="tab:purple")
         tip = v + esc.u
-        arrow(ax2, tip, tip + 0.12 * esc.normal, color="tab:green", lw=1)
+        draw_arrow(ax2, tip, tip + 0.12 * esc.normal, color="tab:green", lw=1)
         where = "inside" if esc.inside else "outside"
-        ax2.annotate(f"{esc.case}, {where}", v, xytext=(6, -12), textcoords="offset points",
-                     fontsize=7)
+        ax2.annotate(
+            f"{esc.case}, {where}", v, xytext=(6, -12), textcoords="offset points", fontsize=7
+        )
     ax2.plot([], [], color="tab:purple", label="escape vector $u$ (eq. 12)")
     ax2.plot([], [], color="tab:green", label="outward normal at $v_{rel} + u$")
     _velocity_axes(ax2, ((-0.1, 1.0), (-0.35, 0.65)), "escape vectors")
@@ -188,17 +190,21 @@ def fig_vo_oca_halfplane(out: Path) -> list[Path]:
     for ax, resp in zip(axes, (1.0, 0.5), strict=True):
         hp = oca_halfplane(P_A, V_A, P_B, V_B, radius, TAU, DT, responsibility=resp)
         esc = escape_vector(P_B - P_A, V_A - V_B, radius, TAU, DT)
-        draw_vo(ax, vo, shift=V_B, label="$VO + v_B$ (A's own velocity space)")
+        draw_velocity_obstacle(ax, vo, shift=V_B, label="$VO + v_B$ (A's own velocity space)")
         draw_halfplane(ax, hp, label=f"OCA line, responsibility {resp:g}")
         ax.plot(*V_A, "ko")
         ax.annotate("$v_A$", V_A, xytext=(-14, 6), textcoords="offset points")
-        arrow(ax, V_A, V_A + resp * esc.u, color="tab:purple")
-        ax.annotate(f"{resp:g} u", V_A + resp * esc.u, xytext=(4, 4),
-                    textcoords="offset points", fontsize=8)
+        draw_arrow(ax, V_A, V_A + resp * esc.u, color="tab:purple")
+        ax.annotate(
+            f"{resp:g} u", V_A + resp * esc.u, xytext=(4, 4), textcoords="offset points", fontsize=8
+        )
         ax.plot(*V_B, "s", color="0.4")
         ax.annotate("$v_B$", V_B, xytext=(4, 4), textcoords="offset points")
-        title = ("full responsibility (the paper, obstacles)" if resp == 1.0
-                 else "reciprocal (ORCA, between robots)")
+        title = (
+            "full responsibility (the paper, obstacles)"
+            if resp == 1.0
+            else "reciprocal (ORCA, between robots)"
+        )
         _velocity_axes(ax, ((-0.6, 1.0), (-0.5, 0.8)), title)
         ax.legend(fontsize=7, loc="lower left")
     fig.suptitle("OCA half-plane of eq. (13): hatched side forbidden", fontsize=10)
@@ -215,14 +221,24 @@ def fig_vo_overlap(out: Path) -> list[Path]:
     fig = Figure(figsize=(6.0, 4.4), layout="constrained")
     ax = fig.add_subplot()
     centre, r = (p_b - P_A) / DT, radius / DT
-    ax.add_patch(Circle(centre, r, color="tab:orange", alpha=0.15,
-                        label=r"$D((p_B - p_A)/\Delta t,\ (r_A + r_B)/\Delta t)$"))
+    ax.add_patch(
+        Circle(
+            centre,
+            r,
+            color="tab:orange",
+            alpha=0.15,
+            label=r"$D((p_B - p_A)/\Delta t,\ (r_A + r_B)/\Delta t)$",
+        )
+    )
     v_rel = V_A - V_B
     ax.plot(*v_rel, "ko")
-    arrow(ax, v_rel, v_rel + esc.u, color="tab:purple")
+    draw_arrow(ax, v_rel, v_rel + esc.u, color="tab:purple")
     draw_halfplane(ax, hp.shifted(-V_B), size=20, label="OCA line (relative velocity)")
-    ax.set_title(f"overlapping discs: VO is the whole plane (overlapping={vo.overlapping}), "
-                 f"case '{esc.case}'", fontsize=9)
+    ax.set_title(
+        f"overlapping discs: VO is the whole plane (overlapping={vo.overlapping}), "
+        f"case '{esc.case}'",
+        fontsize=9,
+    )
     _velocity_axes(ax, ((-2.5, 3.5), (-2.5, 2.5)), ax.get_title())
     ax.legend(fontsize=7, loc="lower left")
     return [_save(fig, out, "vo_overlap")]
@@ -252,14 +268,24 @@ def fig_vo_horizon_rows(out: Path) -> list[Path]:
     for ax, k in zip(axes, (0, 3, 8), strict=True):
         for m, hp in enumerate(result.halfplanes.at(k)):
             kind, j = result.halfplanes.sources[m]
-            draw_halfplane(ax, hp, size=5, color=colours[m % 4], label=f"{kind} {j + 1}",
-                           shade=kind == "obstacle", ls="-" if kind == "obstacle" else "--")
+            draw_halfplane(
+                ax,
+                hp,
+                size=5,
+                color=colours[m % 4],
+                label=f"{kind} {j + 1}",
+                shade=kind == "obstacle",
+                ls="-" if kind == "obstacle" else "--",
+            )
         ax.plot(w[:, 0], w[:, 1], ".-", color="0.6", lw=0.8, ms=3, label="planned velocities")
         ax.plot(*w[k + 1], "o", color="tab:red", label=f"$v_{{k+1}}$, k = {k}")
         _velocity_axes(ax, ((-0.7, 0.7), (-0.7, 0.7)), f"OCA rows of step k = {k}")
         ax.legend(fontsize=6, loc="lower left")
-    fig.suptitle(f"paper scenario 2, robot {i + 1} at t = {sim.t:.1f} s: one row per source "
-                 "and horizon step, built at the predicted state k", fontsize=9)
+    fig.suptitle(
+        f"paper scenario 2, robot {i + 1} at t = {sim.t:.1f} s: one row per source "
+        "and horizon step, built at the predicted state k",
+        fontsize=9,
+    )
     return [_save(fig, out, "vo_horizon_rows")]
 
 
@@ -304,8 +330,7 @@ def fig_mpc_lqr(out: Path) -> list[Path]:
     horizons = np.arange(1, 16)
     gap = []
     for n in horizons:
-        s = MPCSettings(horizon=int(n), dt=dt, weights=w, avoid_obstacles=False,
-                        avoid_robots=False)
+        s = MPCSettings(horizon=int(n), dt=dt, weights=w, avoid_obstacles=False, avoid_robots=False)
         u = VOMPCController(model, s, leader).make_step(x0, 0.0).input
         gap.append(np.max(np.abs(u + K @ x0)))
     fig = Figure(figsize=(5.2, 3.4), layout="constrained")
@@ -321,22 +346,28 @@ def fig_mpc_lqr(out: Path) -> list[Path]:
 @figure
 def fig_sl_prediction_error(out: Path) -> list[Path]:
     model = make_model("asr")
-    leader = make_leader("waypoints", points=[(0, 0), (4, 0), (4, 3), (0, 3)], speed=0.4,
-                         loop=True)
+    leader = make_leader("waypoints", points=[(0, 0), (4, 0), (4, 3), (0, 3)], speed=0.4, loop=True)
     fig = Figure(figsize=(10, 3.8), layout="constrained")
     ax1, ax2 = fig.subplots(1, 2)
     x0 = model.make_state(np.array([0.5, -0.5]), (0.0, 0.0), 0.0)
     base = MPCSettings(horizon=16, dt=0.5, avoid_obstacles=False, avoid_robots=False)
     for iters, style in ((1, "--"), (30, "-")):
-        ctl = VOMPCController(model, base.with_changes(max_iterations=iters,
-                                                       iteration_tol=1e-6), leader)
+        ctl = VOMPCController(
+            model, base.with_changes(max_iterations=iters, iteration_tol=1e-6), leader
+        )
         res = ctl.make_step(x0, 0.0)
         true = model.rollout(x0, res.inputs, base.dt)
         label = "one QP" if iters == 1 else f"iterated ({res.iterations} QPs)"
-        ax1.plot(res.states[:, 0], res.states[:, 1], style, color="tab:blue",
-                 label=f"QP prediction, {label}")
-        ax1.plot(true[:, 0], true[:, 1], style, color="tab:red",
-                 label=f"nonlinear rollout, {label}")
+        ax1.plot(
+            res.states[:, 0],
+            res.states[:, 1],
+            style,
+            color="tab:blue",
+            label=f"QP prediction, {label}",
+        )
+        ax1.plot(
+            true[:, 0], true[:, 1], style, color="tab:red", label=f"nonlinear rollout, {label}"
+        )
     ref = leader.position(base.dt * np.arange(base.horizon + 1))
     ax1.plot(ref[:, 0], ref[:, 1], "k:", lw=1, label="leader")
     ax1.set_aspect("equal", adjustable="box")
@@ -360,8 +391,9 @@ def fig_sl_prediction_error(out: Path) -> list[Path]:
         ax2.semilogy(times[1:], errs[1:], color=colour, lw=1, label=f"dt = {dt:g} s")
     ax2.set_xlabel("t [s]")
     ax2.set_ylabel("largest position error over the horizon [m]")
-    ax2.set_title("one QP per step along a 4 m x 3 m rectangle (corners at 10, 17.5, 27.5, 35 s)",
-                  fontsize=8)
+    ax2.set_title(
+        "one QP per step along a 4 m x 3 m rectangle (corners at 10, 17.5, 27.5, 35 s)", fontsize=8
+    )
     ax2.grid(True, which="both", alpha=0.3)
     ax2.legend(fontsize=7)
     return [_save(fig, out, "sl_prediction_error")]
@@ -376,8 +408,10 @@ def fig_model_speed(out: Path) -> list[Path]:
     bound = model.input_bound
     fig = Figure(figsize=(5.6, 3.4), layout="constrained")
     ax = fig.add_subplot()
-    for tau, label in (((bound[0], 0.0, 0.0), "surge thrust at its bound"),
-                       ((bound[0], bound[1], 0.0), "surge and sway at their bounds")):
+    for tau, label in (
+        ((bound[0], 0.0, 0.0), "surge thrust at its bound"),
+        ((bound[0], bound[1], 0.0), "surge and sway at their bounds"),
+    ):
         X = model.rollout(x0, np.tile(tau, (steps, 1)), dt)
         speed = np.linalg.norm(model.world_velocity(X), axis=1)
         ax.plot(t, speed, label=label)
@@ -401,22 +435,37 @@ def fig_formation_graph(out: Path) -> list[Path]:
     for i in range(form.n_robots):
         colour = plots.ROBOT_COLOURS[i]
         ax.add_patch(Circle(d[i], 0.12, color=colour))
-        ax.annotate(f"{scenario.robots[i].name}\n$d_{i + 1}$ = ({d[i][0]:g}, {d[i][1]:g})",
-                    d[i], xytext=(10, -4), textcoords="offset points", fontsize=7)
-        arrow(ax, (0, 0), d[i] * 0.9, color="0.7", lw=0.8)
+        ax.annotate(
+            f"{scenario.robots[i].name}\n$d_{i + 1}$ = ({d[i][0]:g}, {d[i][1]:g})",
+            d[i],
+            xytext=(10, -4),
+            textcoords="offset points",
+            fontsize=7,
+        )
+        draw_arrow(ax, (0, 0), d[i] * 0.9, color="0.7", lw=0.8)
         for j in form.neighbours(i):
             # robot i receives robot j's prediction: an edge j -> i
-            ax.add_patch(FancyArrowPatch(tuple(d[j]), tuple(d[i]),
-                                         connectionstyle="arc3,rad=0.15", arrowstyle="-|>",
-                                         mutation_scale=10, color=colour, lw=0.8,
-                                         shrinkA=8, shrinkB=8))
+            ax.add_patch(
+                FancyArrowPatch(
+                    tuple(d[j]),
+                    tuple(d[i]),
+                    connectionstyle="arc3,rad=0.15",
+                    arrowstyle="-|>",
+                    mutation_scale=10,
+                    color=colour,
+                    lw=0.8,
+                    shrinkA=8,
+                    shrinkB=8,
+                )
+            )
     ax.set_aspect("equal")
     ax.set_xlim(-1.4, 1.9)
     ax.set_ylim(-1.0, 1.0)
     ax.set_xlabel("offset x [m]")
     ax.set_ylabel("offset y [m]")
-    ax.set_title("paper formation: slots $p_r + d_i$ and edges $j \\to i$ ($a_{ij} = 1$)",
-                 fontsize=8)
+    ax.set_title(
+        "paper formation: slots $p_r + d_i$ and edges $j \\to i$ ($a_{ij} = 1$)", fontsize=8
+    )
     ax.legend(fontsize=7, loc="upper left")
     ax.grid(True, alpha=0.3)
     return [_save(fig, out, "formation_graph")]
@@ -431,19 +480,28 @@ CONTROLLER_NAMES = {"vompc": "VO-MPC", "mpc": "MPC without VO", "orca": "ORCA (p
 def metrics_table(metrics: dict, out: Path, name: str) -> Path:
     """Write a Markdown table comparing the runs' metrics (included by the docs pages)."""
     rows = [
-        ("collisions (robot-obstacle, robot-robot)",
-         lambda m: f"{m.obstacle_collisions}, {m.robot_collisions}"),
-        ("smallest obstacle clearance [m]",
-         lambda m: f"{m.min_obstacle_clearance.min():.3f}" if m.min_obstacle_clearance.size
-         else "-"),
+        (
+            "collisions (robot-obstacle, robot-robot)",
+            lambda m: f"{m.obstacle_collisions}, {m.robot_collisions}",
+        ),
+        (
+            "smallest obstacle clearance [m]",
+            lambda m: (
+                f"{m.min_obstacle_clearance.min():.3f}" if m.min_obstacle_clearance.size else "-"
+            ),
+        ),
         ("smallest robot distance [m]", lambda m: f"{m.min_robot_distance:.3f}"),
         ("mean tracking error [m]", lambda m: f"{m.mean_tracking_error.mean():.3f}"),
         ("final tracking error [m]", lambda m: f"{m.final_tracking_error.max():.3f}"),
         ("largest input [N]", lambda m: f"{m.max_abs_input:.2f}"),
-        ("slack used [m/s], robot-steps with slack",
-         lambda m: f"{m.slack_total:.2f}, {m.steps_with_slack}"),
-        ("first-row slack [m/s], robot-steps with it",
-         lambda m: f"{m.slack_first_total:.3f}, {m.steps_with_first_slack}"),
+        (
+            "slack used [m/s], robot-steps with slack",
+            lambda m: f"{m.slack_total:.2f}, {m.steps_with_slack}",
+        ),
+        (
+            "first-row slack [m/s], robot-steps with it",
+            lambda m: f"{m.slack_first_total:.3f}, {m.steps_with_first_slack}",
+        ),
         ("median solve time [ms]", lambda m: f"{1e3 * m.solve_time_median:.2f}"),
     ]
     header = "| | " + " | ".join(CONTROLLER_NAMES[k] for k in metrics) + " |"
@@ -463,8 +521,11 @@ def fig_paper_formation(out: Path) -> list[Path]:
     table = {"vompc": metrics, "mpc": compute_metrics(run_scenario(scenario, "mpc"))}
     return [
         metrics_table(table, out, "paper_formation_metrics"),
-        _save(plots.plot_trajectories(log, title="Fig. 4 analogue: trajectories"), out,
-              "paper_fig4_trajectories"),
+        _save(
+            plots.plot_trajectories(log, title="Fig. 4 analogue: trajectories"),
+            out,
+            "paper_fig4_trajectories",
+        ),
         _save(plots.plot_tracking_errors(metrics), out, "paper_fig5_tracking_errors"),
         _save(plots.plot_inputs(log), out, "paper_fig6_inputs"),
     ]
@@ -479,8 +540,11 @@ def fig_paper_obstacles(out: Path) -> list[Path]:
     table = {kind: compute_metrics(lg) for kind, lg in logs.items()}
     paths = [
         metrics_table(table, out, "paper_obstacles_metrics"),
-        _save(plots.plot_trajectories(log, title="VO-MPC: trajectories"), out,
-              "paper_obstacles_trajectories"),
+        _save(
+            plots.plot_trajectories(log, title="VO-MPC: trajectories"),
+            out,
+            "paper_obstacles_trajectories",
+        ),
         _save(plots.plot_snapshots(log), out, "paper_fig7_snapshots"),
         _save(plots.plot_distances(metrics), out, "paper_fig8_distances"),
         _save(plots.plot_tracking_errors(metrics), out, "paper_fig9_tracking_errors"),

@@ -11,11 +11,14 @@ from pathlib import Path
 
 import numpy as np
 from matplotlib.figure import Figure
-from matplotlib.patches import Circle
+from matplotlib.patches import Circle, FancyArrowPatch
 
 from vompc_edu.metrics import Metrics, compute_metrics
 
 __all__ = [
+    "draw_arrow",
+    "draw_halfplane",
+    "draw_velocity_obstacle",
     "plot_distances",
     "plot_inputs",
     "plot_snapshots",
@@ -23,6 +26,7 @@ __all__ = [
     "plot_trajectories",
     "save_figures",
     "snapshot_times",
+    "velocity_axes",
 ]
 
 ROBOT_COLOURS = (
@@ -35,6 +39,77 @@ ROBOT_COLOURS = (
     "tab:olive",
     "tab:cyan",
 )
+
+
+def draw_velocity_obstacle(
+    ax,
+    vo,
+    shift=(0.0, 0.0),
+    extent: float = 10.0,
+    color: str = "tab:red",
+    label=None,
+    alpha: float = 0.18,
+) -> None:
+    """Fill a `TruncatedVO` (eq. 11) translated by `shift` [m/s] on a velocity-space `Axes`.
+
+    The shift by the other disc's velocity `v_b` turns the VO of relative velocities into
+    the set of the robot's own velocities that collide within `tau`. `extent` [m/s] is how
+    far the legs are drawn.
+    """
+    pts = vo.boundary(n_points=120, extent=extent) + np.asarray(shift, dtype=float)
+    if pts.size == 0:
+        return
+    ax.fill(pts[:, 0], pts[:, 1], color=color, alpha=alpha, lw=0, label=label)
+    ax.plot(pts[:, 0], pts[:, 1], color=color, lw=1.2)
+
+
+def draw_halfplane(
+    ax,
+    halfplane,
+    size: float = 10.0,
+    color: str = "tab:green",
+    label=None,
+    shade: bool = True,
+    ls: str = "-",
+) -> None:
+    """Draw a `HalfPlane`'s boundary line and hatch its forbidden side (`normal @ v > offset`).
+
+    `size` [m/s] is the half-length of the drawn line and the depth of the hatching.
+    """
+    p0, d, n = halfplane.boundary_point(), halfplane.boundary_direction(), halfplane.normal
+    a, b = p0 - size * d, p0 + size * d
+    ax.plot([a[0], b[0]], [a[1], b[1]], color=color, lw=1.5, ls=ls, label=label)
+    if shade:
+        poly = np.array([a, b, b + size * n, a + size * n])
+        ax.fill(poly[:, 0], poly[:, 1], color=color, alpha=0.10, hatch="//", lw=0)
+
+
+def draw_arrow(ax, start, end, color: str = "k", label=None, lw: float = 1.5) -> None:
+    """A straight arrow from `start` to `end` (a velocity, an escape vector `u`)."""
+    ax.add_patch(
+        FancyArrowPatch(
+            tuple(start),
+            tuple(end),
+            arrowstyle="-|>",
+            mutation_scale=12,
+            color=color,
+            lw=lw,
+            label=label,
+        )
+    )
+
+
+def velocity_axes(ax, xlim, ylim, title: str = "") -> None:
+    """Equal-aspect velocity-space axes [m/s] with the origin marked."""
+    ax.set_xlim(*xlim)
+    ax.set_ylim(*ylim)
+    ax.set_aspect("equal")
+    ax.axhline(0, color="0.8", lw=0.6)
+    ax.axvline(0, color="0.8", lw=0.6)
+    ax.set_xlabel("$v_x$ [m/s]")
+    ax.set_ylabel("$v_y$ [m/s]")
+    ax.set_title(title, fontsize=10)
+    ax.grid(True, alpha=0.2)
 
 
 def _colour(i: int) -> str:

@@ -1,0 +1,331 @@
+r"""Accuracy: closed-loop cost of one QP per step against iterated QPs and a nonlinear MPC.
+
+    python benchmarks/bench_accuracy.py [--quick]
+
+Scenario 2 (ASR, three robots, two obstacles) in closed loop with
+
+* the real-time iteration (`max_iterations = 1`, the library's default);
+* successive linearisation iterated to convergence (`max_iterations = 5`,
+  `iteration_tol = 1e-3` N);
+* a full nonlinear MPC (`CasadiNMPC`): multiple shooting with the exact RK4 of the ASR as
+  equality constraints, the same cost with the exact world velocity, the same OCA rows
+  (computed at the previous solution shifted, like the library's) on the exact world
+  velocity of each predicted state, per-row slack with the same penalty, solved by IPOPT
+  (CasADi, `tol = 1e-8`) warm-started from the shifted previous solution.
+
+The closed-loop cost is the stage cost of `vompc_edu.settings` evaluated on what happened:
+
+$$ J = \sum_{k=1}^{K} \sum_i \big( w_p \|p_{ik} - (p_r + d_i)\|^2 + w_v \|v_{ik} - v_r\|^2
+   + w_f \sum_j \|p_{ik} - p_{jk} - (d_i - d_j)\|^2 + w_g\, g^T x_{ik}^2 \big)
+   + \sum_{k=0}^{K-1} \sum_i w_u \|\tau_{ik}\|^2 $$
+
+(no terminal weight, no slack). `--quick` runs the first 30 s (holding both encounters)
+and leaves out the nonlinear MPC unless `--nmpc` is given.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+if __package__ in (None, ""):
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from benchmarks.machine import pin_threads
+
+pin_threads()
+
+import time  # noqa: E402
+import warnings  # noqa: E402
+from types import SimpleNamespace  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from benchmarks.peers import RobotConfig, asr_rk4_casadi, casadi_available, oca_for  # noqa: E402
+from benchmarks.problems import paper_scenario, shifted_guess  # noqa: E402
+from benchmarks.timing import markdown_table  # noqa: E402
+from vompc_edu.metrics import compute_metrics  # noqa: E402
+from vompc_edu.mpc import HalfPlaneRows, StepResult  # noqa: E402
+from vompc_edu.sim import Simulation  # noqa: E402
+
+__all__ = ["CasadiNMPC", "closed_loop_cost", "run"]
+
+NMPC_IPOPT = {"tol": 1e-8, "max_iter": 300, "print_level": 0, "sb": "yes"}
+"""IPOPT options of the nonlinear MPC."""
+
+
+def closed_loop_cost(log, scenario, settings) -> dict[str, float]:
+    """`J` of the module docstring and its terms, from a `SimLog`."""
+    a = log.arrays()
+    w = settings.weights
+    model = scenario.build_model()
+    states, inputs, slots, times = a["states"], a["inputs"], a["slots"], a["times"]
+    K = inputs.shape[0]
+    x = states[1 : K + 1]
+    pos = x[..., :2]
+    vel = model.world_velocity(x)
+    v_ref = scenario.leader.velocity(times[1 : K + 1])
+    offsets = np.asarray(log.meta["offsets"], dtype=float)
+    terms = {
+        "position": w.position * float(np.sum((pos - slots[1 : K + 1]) ** 2)),
+        "velocity": w.velocity * float(np.sum((vel - v_ref[:, None, :]) ** 2)),
+        "formation": 0.0,
+        "regularisation": w.regularisation * float(np.sum(model.stage_regularisation() * x**2)),
+        "input": w.input * float(np.sum(inputs**2)),
+    }
+    for i, nb in enumerate(log.meta["neighbours"]):
+        for j in nb:
+            rel = pos[:, i] - pos[:, j] - (offsets[i] - offsets[j])
+            terms["formation"] += w.formation * float(np.sum(rel**2))
+    terms["total"] = sum(terms.values())
+    return terms
+
+
+class CasadiNMPC:
+    """A nonlinear MPC of one robot written with CasADi and solved by IPOPT (see module).
+
+    `make_step(x0, t, obstacles, team)` returns a `StepResult` like `VOMPCController`'s,
+    so `Simulation.make_step(results)` can apply it.
+    """
+
+    def __init__(self, sim: Simulation, index: int) -> None:
+        import casadi as ca
+
+        self.cfg = cfg = RobotConfig.from_sim(sim, index)
+        s = cfg.settings
+        model = cfg.model
+        w = s.weights
+        N, nx, nu = s.horizon, model.nx, model.nu
+        self.N, self.nx, self.nu = N, nx, nu
+        n_nb = cfg.neighbours.size
+        M = (len(sim.obstacles) if s.avoid_obstacles else 0) + (
+            sim.n_robots - 1 if s.avoid_robots else 0
+        )
+        self.M = M
+        _, W, Fx = asr_rk4_casadi(model, s.dt, s.substeps or model.substeps)
+        X = ca.SX.sym("X", nx, N)
+        U = ca.SX.sym("U", nu, N)
+        S = ca.SX.sym("S", M, N)
+        x0 = ca.SX.sym("x0", nx)
+        R = ca.SX.sym("R", 4, N)
+        Q = ca.SX.sym("Q", 2 * n_nb, N)
+        Nr = ca.SX.sym("Nr", 2 * M, N)
+        Of = ca.SX.sym("Of", M, N)
+        reg = w.regularisation * model.stage_regularisation()
+        cost = 0
+        g = []
+        for k in range(N):
+            prev = x0 if k == 0 else X[:, k - 1]
+            g.append(X[:, k] - Fx(prev, U[:, k]))
+            vel = W(X[:, k])[0]
+            pos = X[:2, k]
+            scale = w.terminal if k == N - 1 else 1.0
+            cost += scale * w.position * ca.sumsqr(pos - R[:2, k])
+            cost += scale * w.velocity * ca.sumsqr(vel - R[2:, k])
+            for j in range(n_nb):
+                cost += w.formation * ca.sumsqr(pos - Q[2 * j : 2 * j + 2, k])
+            cost += ca.dot(reg, X[:, k] ** 2) + w.input * ca.sumsqr(U[:, k])
+            for m in range(M):
+                g.append(ca.dot(Nr[2 * m : 2 * m + 2, k], vel) - S[m, k] - Of[m, k])
+        if M:
+            cost += w.slack * ca.sum1(ca.vec(S)) + 0.5 * w.slack_quadratic * ca.sumsqr(S)
+        z = ca.vertcat(ca.vec(X), ca.vec(U), ca.vec(S))
+        p = ca.vertcat(x0, ca.vec(R), ca.vec(Q), ca.vec(Nr), ca.vec(Of))
+        self.solver = ca.nlpsol(
+            "nmpc",
+            "ipopt",
+            {"x": z, "p": p, "f": cost, "g": ca.vertcat(*g)},
+            {"ipopt": dict(NMPC_IPOPT), "print_time": False, "error_on_fail": False},
+        )
+        lbg = np.zeros((N, nx + M))
+        lbg[:, nx:] = -np.inf
+        self.lbg, self.ubg = lbg.reshape(-1), np.zeros(N * (nx + M))
+        bound = np.asarray(model.input_bound, dtype=float)
+        self.lbx = np.concatenate([np.full(N * nx, -np.inf), np.tile(-bound, N), np.zeros(N * M)])
+        self.ubx = np.concatenate(
+            [np.full(N * nx, np.inf), np.tile(bound, N), np.full(N * M, np.inf)]
+        )
+        self.plan: tuple[np.ndarray, np.ndarray] | None = None
+        self.plan_time: float | None = None
+        self.lam_g = self.lam_x = None
+
+    def make_step(self, x0, t, obstacles, team) -> StepResult:
+        """Solve the NLP at `t` from `x0`; OCA rows at the shifted previous solution."""
+        cfg, N, nx, nu, M = self.cfg, self.N, self.nx, self.nu, self.M
+        s = cfg.settings
+        t0 = time.perf_counter()
+        fresh = self.plan_time is not None and abs(t - self.plan_time - s.dt) < 1e-9
+        plan = self.plan if fresh else None
+        Xg, Ug = shifted_guess(plan, x0, N, cfg.model, s.dt)
+        inst = SimpleNamespace(t=t, x0=x0, obstacles=obstacles, team=team)
+        rows = oca_for(cfg, Xg, inst)
+        times = t + s.dt * np.arange(1, N + 1)
+        ref = np.empty((N, 4))
+        ref[:, :2] = cfg.leader.position(times) + cfg.offset
+        ref[:, 2:] = cfg.leader.velocity(times)
+        targets = team.positions[cfg.neighbours, 1:].transpose(1, 0, 2) + (
+            cfg.offset[None, None, :] - cfg.neighbour_offsets[None]
+        )
+        p = np.concatenate(
+            [
+                x0,
+                ref.reshape(-1),
+                targets.reshape(N, -1).reshape(-1),
+                rows["normals"].reshape(N, -1).reshape(-1),
+                rows["offsets"].reshape(-1),
+            ]
+        )
+        X_init = np.vstack([Xg[1:], cfg.model.step(Xg[-1], Ug[-1], s.dt)[None]])
+        z0 = np.concatenate([X_init.reshape(-1), Ug.reshape(-1), np.zeros(N * M)])
+        build = time.perf_counter() - t0
+        t1 = time.perf_counter()
+        out = self.solver(x0=z0, p=p, lbx=self.lbx, ubx=self.ubx, lbg=self.lbg, ubg=self.ubg)
+        solve = time.perf_counter() - t1
+        stats = self.solver.stats()
+        z = np.asarray(out["x"]).reshape(-1)
+        X = np.vstack([x0[None], z[: N * nx].reshape(N, nx)])
+        U = z[N * nx : N * (nx + nu)].reshape(N, nu)
+        slack = z[N * (nx + nu) :].reshape(N, M)
+        ok = bool(stats.get("success", False)) and np.all(np.isfinite(z))
+        status = "solved" if ok else str(stats.get("return_status", "failed"))
+        self.plan, self.plan_time = (X, U), t
+        used = M
+        v = cfg.model.world_velocity(X[1:])
+        violation = np.einsum("kmi,ki->km", rows["normals"], v) - rows["offsets"]
+        r = rows["rows"]
+        halfplanes = HalfPlaneRows(
+            normals=rows["normals"],
+            offsets=rows["offsets"],
+            escape=r.u,
+            relative_velocity=rows["v_rel"],
+            relative_position=rows["p_rel"],
+            radius=rows["radius"],
+            inside=r.inside,
+            violation=violation,
+            sources=rows["sources"],
+            used=used,
+        )
+        return StepResult(
+            input=U[0].copy(),
+            states=X,
+            inputs=U,
+            status=status,
+            solver="ipopt",
+            backend="casadi",
+            fallback="none",
+            halfplanes=halfplanes,
+            slack=slack.max(axis=0),
+            objective=float(out["f"]),
+            solve_time=solve,
+            build_time=build,
+            iterations=int(stats.get("iter_count", 0)),
+            time=t,
+        )
+
+
+def _run(scenario, settings, duration: float, nmpc: bool = False):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        sim = Simulation(scenario, settings=settings)
+        controllers = [CasadiNMPC(sim, i) for i in range(sim.n_robots)] if nmpc else None
+        steps = round(duration / settings.dt)
+        t0, c0 = time.perf_counter(), time.process_time()
+        per_step = []
+        for _ in range(steps):
+            s0 = time.process_time()
+            if controllers is None:
+                sim.make_step()
+            else:
+                team = sim.team_plan()
+                sim.make_step(
+                    [
+                        c.make_step(sim.states[i], sim.t, sim.obstacles, team)
+                        for i, c in enumerate(controllers)
+                    ]
+                )
+            per_step.append((time.process_time() - s0) / sim.n_robots)
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    return sim, {"wall": wall, "cpu": cpu, "robot_step_cpu": float(np.median(per_step))}
+
+
+def run(quick: bool = False, nmpc: bool | None = None) -> dict:
+    """The accuracy table."""
+    sc = paper_scenario()
+    duration = 30.0 if quick else sc.duration
+    with_nmpc = (not quick) if nmpc is None else nmpc
+    with_nmpc = with_nmpc and casadi_available()
+    variants = {
+        "one QP per step (max_iterations = 1)": (sc.mpc, False),
+        "iterated (max_iterations = 5)": (sc.mpc.with_changes(max_iterations=5), False),
+    }
+    if with_nmpc:
+        variants["nonlinear MPC (CasADi + IPOPT)"] = (sc.mpc, True)
+    out = {}
+    for name, (settings, is_nmpc) in variants.items():
+        sim, timing = _run(sc, settings, duration, is_nmpc)
+        m = compute_metrics(sim.log)
+        it = sim.log.arrays()["iterations"]
+        out[name] = {
+            "cost": closed_loop_cost(sim.log, sc, sc.mpc),
+            "timing": timing,
+            "collisions": m.collisions,
+            "min_clearance": float(np.min(m.min_obstacle_clearance)),
+            "mean_tracking": float(np.mean(m.mean_tracking_error)),
+            "slack_total": m.slack_total,
+            "iterations_mean": float(np.mean(it)),
+            "statuses": dict(m.status_counts),
+        }
+    base = out[next(iter(out))]["cost"]["total"]
+    best = min(v["cost"]["total"] for v in out.values())
+    rows = []
+    for name, r in out.items():
+        c = r["cost"]
+        rows.append(
+            [
+                name,
+                f"{c['total']:.1f}",
+                f"{100 * (c['total'] / best - 1):+.1f} %",
+                f"{c['position']:.1f} / {c['velocity']:.1f} / {c['formation']:.1f} / "
+                f"{c['regularisation']:.1f} / {c['input']:.1f}",
+                r["collisions"],
+                f"{r['min_clearance']:.3f}",
+                f"{r['mean_tracking']:.3f}",
+                f"{r['iterations_mean']:.2f}",
+                f"{1e3 * r['timing']['robot_step_cpu']:.2f}",
+            ]
+        )
+    note = "" if with_nmpc else " (nonlinear MPC left out in --quick; run without it for all)"
+    text = (
+        f"### Closed-loop cost on scenario 2 ({duration:.0f} s simulated){note}\n\n"
+        + markdown_table(
+            [
+                "controller",
+                "J",
+                "vs best",
+                "position / velocity / formation / yaw rate / input",
+                "collisions",
+                "min clearance [m]",
+                "mean tracking [m]",
+                "QPs or NLPs per step",
+                "CPU per robot-step [ms]",
+            ],
+            rows,
+        )
+    )
+    return {"text": text, "duration": duration, "variants": out, "baseline": base}
+
+
+def main(argv=None) -> int:
+    """Print the accuracy table."""
+    import argparse
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--nmpc", action="store_true", help="include the nonlinear MPC")
+    args = parser.parse_args(argv)
+    print(run(args.quick, True if args.nmpc else None)["text"])
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,519 @@
+"""One robot's control step, every path and peer side by side; the entry point of the suite.
+
+    python benchmarks/bench_step.py --quick            # headline summary, under a minute
+    python benchmarks/bench_step.py --json out.json    # every section, full size
+    python benchmarks/bench_step.py --sections step,dompc --plot docs/images/benchmarks.png
+
+The step section replays real control steps of the paper's scenario 2 (ASR model, N = 20,
+two obstacles and two neighbours, so four OCA sources and 80 rows): each path gets the same
+measured state, linearisation guess, obstacles and team predictions, and must return the
+same first input as a tight-tolerance reference (PIQP at 1e-10, cross-checked by Clarabel).
+The paths take turns on every instant (see `benchmarks.timing`). Ratios are of medians,
+against the fastest path whose answers agree with the reference; `paired` is the median of
+per-round ratios.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+if __package__ in (None, ""):
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from benchmarks.machine import pin_threads
+
+pin_threads()
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import math  # noqa: E402
+import time  # noqa: E402
+import warnings  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from benchmarks.machine import describe, machine_info  # noqa: E402
+from benchmarks.peers import (  # noqa: E402
+    CasadiPeer,
+    CvxpyRebuilt,
+    DaqpFloor,
+    DoMPCPeer,
+    LibraryPath,
+    SplitPath,
+    casadi_available,
+    dompc_available,
+)
+from benchmarks.problems import (  # noqa: E402
+    attach_references,
+    di_scenario,
+    paper_scenario,
+    record_instants,
+)
+from benchmarks.timing import fmt_time, markdown_table, paired_ratio, round_robin  # noqa: E402
+
+TOL_TIGHT = 1e-4
+"""Agreement tolerance on the first input [N] for exact and interior-point solvers."""
+TOL_OSQP = 1e-3
+"""Agreement tolerance [N] for OSQP at eps 1e-6 (first-order method)."""
+
+OSQP_DEFAULTS = {"eps_abs": 1e-3, "eps_rel": 1e-3, "max_iter": 4000, "polish": False}
+"""OSQP's own default settings, for the 'as shipped' CasADi variant."""
+
+TARGETS = (
+    ("cvxpy Parameters", "vompc cvxpy/auto", 10.0),
+    ("CasADi qpsol (osqp)", "CasADi qpsol (osqp)", 2.0),
+    ("CasADi nlpsol (ipopt)", "CasADi nlpsol (ipopt)", 15.0),
+)
+"""(what, path name, required speed-up of the fast path) of the step targets."""
+
+FAST = "vompc direct/auto"
+
+
+def _with(path, **attrs):
+    for key, value in attrs.items():
+        setattr(path, key, value)
+    return path
+
+
+def step_paths(quick: bool, casadi: bool = True) -> list:
+    """The paths of the step section (fewer solver variants with `quick`)."""
+    paths = [
+        _with(LibraryPath("direct", "auto"), tolerance=TOL_TIGHT),
+        _with(LibraryPath("direct", "piqp"), tolerance=TOL_TIGHT),
+        _with(LibraryPath("direct", "osqp"), tolerance=TOL_OSQP, every=3 if quick else 1),
+        _with(LibraryPath("cvxpy", "auto"), tolerance=TOL_TIGHT),
+    ]
+    if not quick:
+        paths += [
+            _with(LibraryPath("cvxpy", "piqp"), tolerance=TOL_TIGHT),
+            _with(LibraryPath("cvxpy", "daqp"), tolerance=TOL_TIGHT),
+            _with(LibraryPath("cvxpy", "osqp"), tolerance=TOL_OSQP),
+            _with(LibraryPath("qpsolvers", "daqp"), tolerance=TOL_TIGHT),
+            _with(LibraryPath("qpsolvers", "piqp"), tolerance=TOL_TIGHT),
+        ]
+    paths.append(
+        _with(
+            CvxpyRebuilt("clarabel"),
+            tolerance=TOL_TIGHT,
+            every=4 if quick else 1,
+            reps_limit=1 if quick else 3,
+        )
+    )
+    if casadi:
+        paths += [
+            _with(CasadiPeer("osqp"), tolerance=TOL_OSQP, every=3 if quick else 1),
+            _with(
+                CasadiPeer("osqp", OSQP_DEFAULTS, tag="OSQP defaults"),
+                tolerance=TOL_OSQP,
+            ),
+            _with(CasadiPeer("piqp"), tolerance=TOL_TIGHT),
+            _with(CasadiPeer("ipopt"), tolerance=TOL_TIGHT),
+        ]
+    paths += [
+        _with(DaqpFloor(), tolerance=TOL_TIGHT),
+        _with(DaqpFloor(all_slacks=True), tolerance=TOL_TIGHT),
+        _with(SplitPath("direct", "auto"), tolerance=TOL_TIGHT),
+    ]
+    return paths
+
+
+def _resolve_names(paths) -> None:
+    """Name `auto` paths after the solver the library picked."""
+    for p in paths:
+        solver = getattr(p, "solver", None)
+        if solver == "auto" and hasattr(p, "controllers"):
+            p.resolved = p.controllers[0].solver.name
+            p.name = p.name + f" ({p.resolved})"
+
+
+def _instant_rows(instants) -> list[list]:
+    rows = []
+    for inst in instants:
+        ref = inst.reference
+        rows.append(
+            [
+                inst.label,
+                f"{inst.t:.1f}",
+                ref.active_rows,
+                ref.slack_rows,
+                f"{float(np.sum(ref.slack)):.3g}",
+                f"{ref.cross_check:.1e}",
+            ]
+        )
+    return rows
+
+
+def run_paths(paths, sim, instants, reps: int, time_budget: float | None = None) -> dict:
+    """Set up every path (timed once), then time them all round-robin on `instants`.
+
+    A path whose set-up fails (e.g. a solver plugin missing from this casadi build) is
+    removed from `paths` and listed under `unavailable`.
+    """
+    setup, unavailable, ready = [], {}, []
+    for p in paths:
+        t0 = time.perf_counter()
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                p.setup(sim)
+        except Exception as exc:
+            unavailable[p.name] = f"{type(exc).__name__}: {exc}".splitlines()[0][:200]
+            continue
+        setup.append(time.perf_counter() - t0)
+        ready.append(p)
+    paths[:] = ready
+    _resolve_names(paths)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        timings = round_robin(paths, instants, reps, time_budget=time_budget)
+    return {
+        "setup": {p.name: v for p, v in zip(paths, setup, strict=True)},
+        "unavailable": unavailable,
+        "timings": timings,
+    }
+
+
+def summarise(paths, timings, instants) -> dict:
+    """Per-path statistics, agreement, ratios against the fastest agreeing path."""
+    ref = np.array([inst.reference.u0 for inst in instants])
+    rows = {}
+    for p in paths:
+        t = timings[p.name]
+        agree = t.agreement(ref)
+        tol = getattr(p, "tolerance", TOL_TIGHT)
+        rows[p.name] = {
+            "group": p.group,
+            "includes": p.includes,
+            "median": t.median,
+            "p90": t.p90,
+            "cpu_median": t.cpu_median,
+            "samples": t.samples,
+            "failures": t.failures,
+            "agreement": agree,
+            "tolerance": tol,
+            "agrees": bool(agree <= tol),
+            "errors": t.errors,
+        }
+    contenders = [n for n, r in rows.items() if r["group"] in ("library", "peer") and r["agrees"]]
+    fastest = min(contenders, key=lambda n: rows[n]["median"]) if contenders else None
+    for name, r in rows.items():
+        if fastest is None:
+            r["ratio"] = r["paired"] = r["cpu_ratio"] = math.nan
+            continue
+        r["ratio"] = r["median"] / rows[fastest]["median"]
+        r["paired"] = paired_ratio(timings[name], timings[fastest])
+        r["cpu_ratio"] = r["cpu_median"] / rows[fastest]["cpu_median"]
+    return {"rows": rows, "fastest": fastest}
+
+
+def format_paths(summary: dict) -> str:
+    """The path table (and the paths that could not be set up)."""
+    header = [
+        "path",
+        "median",
+        "p90",
+        "x fastest",
+        "paired",
+        "CPU median",
+        "CPU x fastest",
+        "max abs du0 [N]",
+        "agrees (tol)",
+    ]
+    out = []
+    order = sorted(
+        summary["rows"].items(),
+        key=lambda kv: (
+            {"library": 0, "peer": 1, "floor": 2, "split": 3}[kv[1]["group"]],
+            kv[1]["median"] if math.isfinite(kv[1]["median"]) else 1e9,
+        ),
+    )
+    for name, r in order:
+        if r["group"] == "split":
+            continue
+        fail = f", {r['failures']} failed" if r["failures"] else ""
+        out.append(
+            [
+                name,
+                fmt_time(r["median"]),
+                fmt_time(r["p90"]),
+                f"{r['ratio']:.1f}",
+                f"{r['paired']:.1f}",
+                fmt_time(r["cpu_median"]),
+                f"{r['cpu_ratio']:.1f}",
+                f"{r['agreement']:.1e}",
+                f"{'yes' if r['agrees'] else 'NO'} ({r['tolerance']:.0e}){fail}",
+            ]
+        )
+    text = markdown_table(header, out)
+    for name, why in summary.get("unavailable", {}).items():
+        text += f"\n\nnot run: {name} ({why})"
+    return text
+
+
+def split_table(split_path, summary: dict, fast_name: str, fast_results) -> tuple[str, dict]:
+    """Where the fast path's time goes, beside the floor (wall and CPU medians)."""
+    rows_s = summary["rows"]
+    out, data = [], {"wall": {}, "cpu": {}}
+    for clock, pieces_of, key in (
+        ("wall", split_path.pieces, "median"),
+        ("cpu", split_path.cpu_pieces, "cpu_median"),
+    ):
+        pieces = {k: float(np.median(v)) for k, v in pieces_of.items() if v}
+        total = rows_s[fast_name][key]
+        data[clock] = {
+            "pieces": pieces,
+            "sum": sum(pieces.values()),
+            "make_step": total,
+            "rest": total - sum(pieces.values()),
+            "floor": rows_s["floor: DAQP solve only"][key],
+        }
+    w, c = data["wall"], data["cpu"]
+    for k in w["pieces"]:
+        out.append(
+            [
+                k,
+                fmt_time(w["pieces"][k]),
+                fmt_time(c["pieces"][k]),
+                f"{100 * c['pieces'][k] / c['make_step']:.0f} %",
+            ]
+        )
+    out.append(
+        [
+            "rest of make_step (checks, unpack, result)",
+            fmt_time(w["rest"]),
+            fmt_time(c["rest"]),
+            f"{100 * c['rest'] / c['make_step']:.0f} %",
+        ]
+    )
+    out.append(["= make_step", fmt_time(w["make_step"]), fmt_time(c["make_step"]), "100 %"])
+    out.append(
+        [
+            "floor: DAQP solve only, prebuilt matrices",
+            fmt_time(w["floor"]),
+            fmt_time(c["floor"]),
+            f"{100 * c['floor'] / c['make_step']:.0f} %",
+        ]
+    )
+    build = float(np.median([r.build_time for r in fast_results.values()]))
+    solve = float(np.median([r.solve_time for r in fast_results.values()]))
+    data["library_build_time"], data["library_solve_time"] = build, solve
+    out.append(
+        [
+            "StepResult.build_time / solve_time (wall)",
+            f"{fmt_time(build)} / {fmt_time(solve)}",
+            "",
+            "",
+        ]
+    )
+    table = markdown_table(["piece of the fast path", "median", "CPU median", "CPU share"], out)
+    return table, data
+
+
+def step_section(quick: bool, reps: int | None = None) -> dict:
+    """The headline: one robot's step on scenario 2, every path, with targets."""
+    steps = range(40, 56, 5) if quick else range(40, 56)
+    reps = reps or (2 if quick else 6)
+    t0 = time.perf_counter()
+    sim, instants = record_instants(paper_scenario(), steps)
+    attach_references(instants)
+    casadi = casadi_available()
+    paths = step_paths(quick, casadi)
+    run = run_paths(paths, sim, instants, reps)
+    summary = summarise(paths, run["timings"], instants)
+    summary["unavailable"] = run["unavailable"]
+    fast = next(p for p in paths if p.name.startswith(FAST))
+    split = next(p for p in paths if p.group == "split")
+    split_text, split_data = split_table(split, summary, fast.name, fast.results)
+    targets = []
+    for what, prefix, need in TARGETS:
+        name = next((n for n in summary["rows"] if n.startswith(prefix)), None)
+        if name is None:
+            targets.append(
+                {
+                    "versus": what,
+                    "path": None,
+                    "need": need,
+                    "ratio": math.nan,
+                    "paired": math.nan,
+                    "cpu_ratio": math.nan,
+                    "holds": None,
+                }
+            )
+            continue
+        r = summary["rows"][name]
+        f = summary["rows"][fast.name]
+        ratio = r["median"] / f["median"]
+        paired = paired_ratio(run["timings"][name], run["timings"][fast.name])
+        cpu = r["cpu_median"] / f["cpu_median"]
+        targets.append(
+            {
+                "versus": what,
+                "path": name,
+                "need": need,
+                "ratio": ratio,
+                "paired": paired,
+                "cpu_ratio": cpu,
+                "holds": bool(ratio >= need),
+                "peer_agrees": r["agrees"],
+            }
+        )
+    text = "\n\n".join(
+        [
+            "### Instants (scenario 2, ASR, N = 20; rows = OCA rows of 80)\n\n"
+            + markdown_table(
+                [
+                    "instant",
+                    "t [s]",
+                    "active rows",
+                    "rows with slack",
+                    "slack sum [m/s]",
+                    "reference cross-check [N]",
+                ],
+                _instant_rows(instants),
+            ),
+            "### One robot's control step\n\n" + format_paths(summary),
+            "### Where the fast path's time goes\n\n" + split_text,
+            "### Targets (ratio of medians, same run)\n\n" + format_targets(targets),
+        ]
+    )
+    return {
+        "text": text,
+        "instants": [
+            {
+                "label": i.label,
+                "t": i.t,
+                "active_rows": i.reference.active_rows,
+                "slack_rows": i.reference.slack_rows,
+                "cross_check": i.reference.cross_check,
+            }
+            for i in instants
+        ],
+        "reps": reps,
+        "setup": run["setup"],
+        "paths": summary["rows"],
+        "fastest": summary["fastest"],
+        "split": split_data,
+        "targets": targets,
+        "wall": time.perf_counter() - t0,
+    }
+
+
+def format_targets(targets) -> str:
+    """Target table."""
+    rows = []
+    for t in targets:
+        holds = "n/a" if t["holds"] is None else ("holds" if t["holds"] else "DOES NOT HOLD")
+        note = "" if t.get("peer_agrees", True) else " (peer misses the reference)"
+        rows.append(
+            [
+                f"fast path vs {t['versus']}",
+                f">= {t['need']:g}x",
+                f"{t['ratio']:.1f}x",
+                f"{t['paired']:.1f}x",
+                f"{t['cpu_ratio']:.1f}x",
+                holds + note,
+            ]
+        )
+    return markdown_table(["target", "needed", "wall", "paired", "CPU", ""], rows)
+
+
+def dompc_section(quick: bool) -> dict:
+    """do-mpc against the library on a double integrator with two moving obstacles."""
+    if not (casadi_available() and dompc_available()):
+        return {"text": "do-mpc is not installed: section skipped.", "skipped": True}
+    t0 = time.perf_counter()
+    steps = range(6, 30, 4 if quick else 2)
+    sim, instants = record_instants(di_scenario(), steps)
+    attach_references(instants)
+    paths = [
+        _with(LibraryPath("direct", "auto"), tolerance=TOL_TIGHT),
+        _with(LibraryPath("direct", "piqp"), tolerance=TOL_TIGHT),
+        _with(LibraryPath("cvxpy", "auto"), tolerance=TOL_TIGHT),
+        _with(DoMPCPeer(), tolerance=TOL_TIGHT),
+        _with(DaqpFloor(), tolerance=TOL_TIGHT),
+    ]
+    run = run_paths(paths, sim, instants, 2 if quick else 6)
+    summary = summarise(paths, run["timings"], instants)
+    summary["unavailable"] = run["unavailable"]
+    text = (
+        "### do-mpc on a double integrator (N = 20, two moving obstacles, one robot)\n\n"
+        + format_paths(summary)
+    )
+    return {
+        "text": text,
+        "paths": summary["rows"],
+        "setup": run["setup"],
+        "wall": time.perf_counter() - t0,
+    }
+
+
+SECTIONS = ("step", "dompc", "scaling", "closed_loop", "accuracy")
+
+
+def main(argv=None) -> int:
+    """Run the chosen sections, print their tables, optionally write JSON and the plot."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="reduced sizes (under a minute)")
+    parser.add_argument("--json", metavar="FILE", help="write machine-readable results")
+    parser.add_argument(
+        "--sections",
+        default=None,
+        help=f"comma-separated subset of {','.join(SECTIONS)} (default: all)",
+    )
+    parser.add_argument("--plot", metavar="PNG", help="write the summary figure")
+    parser.add_argument("--reps", type=int, default=None, help="repetitions of the step section")
+    args = parser.parse_args(argv)
+    sections = SECTIONS if args.sections is None else tuple(args.sections.split(","))
+    unknown = set(sections) - set(SECTIONS)
+    if unknown:
+        parser.error(f"unknown sections: {', '.join(sorted(unknown))}")
+    info = machine_info()
+    print(describe(info), flush=True)
+    results: dict = {"machine": info, "quick": args.quick}
+    start = time.perf_counter()
+    for name in sections:
+        t0 = time.perf_counter()
+        if name == "step":
+            out = step_section(args.quick, args.reps)
+        elif name == "dompc":
+            out = dompc_section(args.quick)
+        else:
+            module = __import__(f"benchmarks.bench_{name}", fromlist=["run"])
+            out = module.run(args.quick)
+        out["wall"] = time.perf_counter() - t0
+        results[name] = out
+        print(f"\n## {name} ({out['wall']:.1f} s)\n\n{out['text']}", flush=True)
+    results["wall"] = time.perf_counter() - start
+    results["machine"]["load_average_end"] = machine_info()["load_average"]
+    print(
+        f"\ntotal {results['wall']:.1f} s; load average at the end "
+        f"{results['machine']['load_average_end']}"
+    )
+    if args.plot:
+        from benchmarks.plot import plot_results
+
+        plot_results(results, args.plot)
+        print(f"figure written to {args.plot}")
+    if args.json:
+        Path(args.json).write_text(json.dumps(_jsonable(results), indent=1))
+        print(f"results written to {args.json}")
+    return 0
+
+
+def _jsonable(obj):
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items() if k != "text"}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, (np.floating, float)):
+        return float(obj) if math.isfinite(obj) else None
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, np.ndarray):
+        return _jsonable(obj.tolist())
+    return obj
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

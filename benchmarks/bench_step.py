@@ -358,9 +358,40 @@ def step_section(quick: bool, reps: int | None = None) -> dict:
                 "peer_agrees": r["agrees"],
             }
         )
+    cvx = [
+        n
+        for n, r in summary["rows"].items()
+        if n.startswith("vompc cvxpy/") and r["agrees"] and n != targets[0]["path"]
+    ]
+    if cvx:
+        best = min(cvx, key=lambda n: summary["rows"][n]["median"])
+        r, f = summary["rows"][best], summary["rows"][fast.name]
+        targets.insert(
+            1,
+            {
+                "versus": f"fastest cvxpy variant ({best.removeprefix('vompc ')})",
+                "path": best,
+                "need": 10.0,
+                "ratio": r["median"] / f["median"],
+                "paired": paired_ratio(run["timings"][best], run["timings"][fast.name]),
+                "cpu_ratio": r["cpu_median"] / f["cpu_median"],
+                "holds": bool(r["median"] / f["median"] >= 10.0),
+                "peer_agrees": True,
+            },
+        )
+    n_slack = sum(1 for i in instants if i.reference.slack_rows)
+    n_active = sum(1 for i in instants if i.reference.active_rows and not i.reference.slack_rows)
+    n_free = len(instants) - n_slack - n_active
+    mix = (
+        f"{len(instants)} instants (steps {steps.start}-{steps.stop - 1} every {steps.step}, "
+        f"3 robots): {n_slack} with slack on some OCA row, {n_active} with active rows but no "
+        f"slack, {n_free} with no active row; {reps} timed repetitions after one warm-up pass."
+    )
     text = "\n\n".join(
         [
             "### Instants (scenario 2, ASR, N = 20; rows = OCA rows of 80)\n\n"
+            + mix
+            + "\n\n"
             + markdown_table(
                 [
                     "instant",

@@ -6,7 +6,9 @@
 * obstacles 0, 2, 8, 32: one ASR (no neighbours) among synthetic obstacles drawn with
   `numpy.random.default_rng(0)` (`benchmarks.problems.obstacle_scenario`), N = 20;
 * robots 3, 10, 30: a whole closed-loop step of the team (every robot's `make_step`, then
-  the integration) of `benchmarks.problems.team_scenario`, ring neighbours, two obstacles.
+  the integration) of `benchmarks.problems.team_scenario`, ring neighbours, two obstacles;
+  the team first approaches the obstacles for 36 steps under PIQP, then switches to the
+  path timed, which gets two untimed steps before eight timed ones.
 
 Each per-robot table replays instants recorded from a run driven by PIQP (quick at every
 size) round-robin over the paths, like the step benchmark; the library's own split of a
@@ -113,7 +115,8 @@ def obstacle_table(quick: bool) -> dict:
 
 def robot_table(quick: bool) -> dict:
     """Whole team steps of 3, 10, 30 robots, fast path and (small teams) cvxpy path."""
-    warm = 2 if quick else 38
+    approach = 0 if quick else 36
+    warm = 2
     timed = 2 if quick else 8
     data = {}
     for n in ROBOTS:
@@ -122,13 +125,17 @@ def robot_table(quick: bool) -> dict:
         if not quick and n <= 10:
             kinds["cvxpy path (cvxpy/auto)"] = sc.mpc.with_changes(backend="cvxpy")
         sims = {}
-        for name, settings in kinds.items():
-            t0 = time.perf_counter()
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                sims[name] = Simulation(sc, settings=settings)
-            build = time.perf_counter() - t0
-            sims[name].build = build
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            for name, settings in kinds.items():
+                # approach the obstacles with PIQP (quick at every size), then switch
+                sim = Simulation(sc, settings=sc.mpc.with_changes(solver="piqp"))
+                for _ in range(approach):
+                    sim.make_step()
+                t0 = time.perf_counter()
+                sim.set_settings(settings)
+                sim.build = time.perf_counter() - t0
+                sims[name] = sim
         walls = {name: [] for name in sims}
         cpus = {name: [] for name in sims}
         with warnings.catch_warnings():
@@ -285,7 +292,7 @@ def format_results(res: dict) -> str:
                 "p90",
                 "CPU median",
                 "per robot",
-                "set-up",
+                "switch-over set-up",
             ],
             rows,
         )

@@ -7,7 +7,7 @@
 The step section replays real control steps of the paper's scenario 2 (ASR model, N = 20,
 two obstacles and two neighbours, so four OCA sources and 80 rows): each path gets the same
 measured state, linearisation guess, obstacles and team predictions, and must return the
-same first input as a tight-tolerance reference (PIQP at 1e-10, cross-checked by Clarabel).
+same first input as the reference: Clarabel at 1e-10 polished to a certified KKT point.
 The paths take turns on every instant (see `benchmarks.timing`). Ratios are of medians,
 against the fastest path whose answers agree with the reference; `paired` is the median of
 per-round ratios.
@@ -81,14 +81,14 @@ def step_paths(quick: bool, casadi: bool = True) -> list:
     paths = [
         _with(LibraryPath("direct", "auto"), tolerance=TOL_TIGHT),
         _with(LibraryPath("direct", "piqp"), tolerance=TOL_TIGHT),
-        _with(LibraryPath("direct", "osqp"), tolerance=TOL_OSQP, every=3 if quick else 1),
+        _with(LibraryPath("direct", "osqp"), tolerance=TOL_OSQP, every=3 if quick else 2),
         _with(LibraryPath("cvxpy", "auto"), tolerance=TOL_TIGHT),
     ]
     if not quick:
         paths += [
             _with(LibraryPath("cvxpy", "piqp"), tolerance=TOL_TIGHT),
             _with(LibraryPath("cvxpy", "daqp"), tolerance=TOL_TIGHT),
-            _with(LibraryPath("cvxpy", "osqp"), tolerance=TOL_OSQP),
+            _with(LibraryPath("cvxpy", "osqp"), tolerance=TOL_OSQP, every=2),
             _with(LibraryPath("qpsolvers", "daqp"), tolerance=TOL_TIGHT),
             _with(LibraryPath("qpsolvers", "piqp"), tolerance=TOL_TIGHT),
         ]
@@ -97,12 +97,12 @@ def step_paths(quick: bool, casadi: bool = True) -> list:
             CvxpyRebuilt("clarabel"),
             tolerance=TOL_TIGHT,
             every=4 if quick else 1,
-            reps_limit=1 if quick else 3,
+            reps_limit=1 if quick else 2,
         )
     )
     if casadi:
         paths += [
-            _with(CasadiPeer("osqp"), tolerance=TOL_OSQP, every=3 if quick else 1),
+            _with(CasadiPeer("osqp"), tolerance=TOL_OSQP, every=3 if quick else 2),
             _with(
                 CasadiPeer("osqp", OSQP_DEFAULTS, tag="OSQP defaults"),
                 tolerance=TOL_OSQP,
@@ -138,6 +138,7 @@ def _instant_rows(instants) -> list[list]:
                 ref.active_rows,
                 ref.slack_rows,
                 f"{float(np.sum(ref.slack)):.3g}",
+                "yes" if ref.certified else "NO",
                 f"{ref.cross_check:.1e}",
             ]
         )
@@ -313,7 +314,7 @@ def split_table(split_path, summary: dict, fast_name: str, fast_results) -> tupl
 def step_section(quick: bool, reps: int | None = None) -> dict:
     """The headline: one robot's step on scenario 2, every path, with targets."""
     steps = range(40, 56, 5) if quick else range(40, 56)
-    reps = reps or (2 if quick else 6)
+    reps = reps or (2 if quick else 5)
     t0 = time.perf_counter()
     sim, instants = record_instants(paper_scenario(), steps)
     attach_references(instants)
@@ -399,7 +400,8 @@ def step_section(quick: bool, reps: int | None = None) -> dict:
                     "active rows",
                     "rows with slack",
                     "slack sum [m/s]",
-                    "reference cross-check [N]",
+                    "KKT certified",
+                    "PIQP 1e-10 off by [N]",
                 ],
                 _instant_rows(instants),
             ),
@@ -416,7 +418,8 @@ def step_section(quick: bool, reps: int | None = None) -> dict:
                 "t": i.t,
                 "active_rows": i.reference.active_rows,
                 "slack_rows": i.reference.slack_rows,
-                "cross_check": i.reference.cross_check,
+                "certified": i.reference.certified,
+                "piqp_off_by": i.reference.cross_check,
             }
             for i in instants
         ],

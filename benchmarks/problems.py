@@ -6,9 +6,10 @@ plan (made at $t_k - \Delta t$) from which the controller shifts its linearisati
 Replaying instants lets every path solve exactly the same QP: the library's controllers
 are primed with the recorded plan (`prime`), the peers are handed the recorded guess.
 
-The reference answer of an instant is the sparse QP solved by PIQP at tight tolerances
-(`eps_abs = 1e-10`, `eps_rel = 1e-11`), cross-checked by Clarabel through qpsolvers (gap and
-feasibility tolerances `1e-10`); the two agree to about `1e-8` N in the first input.
+The reference answer of an instant is the sparse QP solved by Clarabel through qpsolvers
+(gap and feasibility tolerances `1e-10`) and polished on its active set to an exact KKT
+point whose certificate is checked (`polish_kkt`); PIQP at `eps_abs = 1e-10` is the
+cross-check.
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ __all__ = [
     "di_scenario",
     "obstacle_scenario",
     "paper_scenario",
+    "polish_kkt",
     "prime",
     "record_instants",
     "reference_solution",
@@ -60,11 +62,13 @@ class Reference:
     """`(n_slack,)` slack of every OCA row [m/s]."""
     objective: float
     cross_check: float
-    """`max |u0_piqp - u0_clarabel|` [N]: how well the reference itself is known."""
+    """`max |u0_piqp - u0|` [N]: how far PIQP at tight tolerances stops from it."""
     active_rows: int
     """OCA rows holding with equality or violated (`G z - h >= -1e-7`)."""
     slack_rows: int
     """OCA rows with slack above `1e-7` m/s."""
+    certified: bool = False
+    """Whether `u0` comes with a KKT certificate (`polish_kkt`)."""
 
 
 @dataclass
@@ -322,18 +326,91 @@ def _piqp_sparse(qp, settings: dict) -> np.ndarray:
     return np.array(solver.result.x)
 
 
+def polish_kkt(qp, z: np.ndarray, max_rounds: int = 20) -> tuple[np.ndarray, bool]:
+    r"""The exact optimum of a convex QP from an approximate one, with its KKT certificate.
+
+    Takes the constraints active at `z` (rows and finite bounds within `1e-7 (1 + |rhs|)`)
+    as equalities and solves the KKT system
+    $P z + q + A^T y + G_a^T \mu + E^T \nu = 0$, $A z = b$, $G_a z = h_a$, $E z = e$
+    densely; then drops the active constraint with the most negative multiplier, or adds
+    the most violated inactive one, until the point is feasible and every multiplier has
+    the right sign (a primal active-set method warm-started from `z`). Returns the point
+    and whether the certificate holds (within `1e-9` relative); if not, `z` unchanged.
+    """
+    P = qp.P.toarray() if hasattr(qp.P, "toarray") else np.asarray(qp.P)
+    A = qp.A.toarray() if hasattr(qp.A, "toarray") else qp.A
+    G = qp.G.toarray() if hasattr(qp.G, "toarray") else qp.G
+    n = qp.n
+    A = np.zeros((0, n)) if A is None else A
+    b = np.zeros(0) if qp.b is None else qp.b
+    G = np.zeros((0, n)) if G is None else G
+    h = np.zeros(0) if qp.h is None else qp.h
+    lo_idx = np.flatnonzero(np.isfinite(qp.lb))
+    hi_idx = np.flatnonzero(np.isfinite(qp.ub))
+    # one list of inequalities c_i . z <= d_i: rows, then -z_j <= -lb_j, then z_j <= ub_j
+    C = np.vstack([G, -np.eye(n)[lo_idx], np.eye(n)[hi_idx]])
+    d = np.concatenate([h, -qp.lb[lo_idx], qp.ub[hi_idx]])
+    scale = 1.0 + np.abs(d)
+    active = C @ z - d >= -1e-7 * scale
+    tol = 1e-9 * (1.0 + np.max(np.abs(qp.q)) + (np.max(np.abs(d)) if d.size else 0.0))
+    for _ in range(max_rounds):
+        Ca, da = C[active], d[active]
+        m_eq, m_a = A.shape[0], Ca.shape[0]
+        K = np.zeros((n + m_eq + m_a, n + m_eq + m_a))
+        K[:n, :n] = P
+        K[:n, n : n + m_eq] = A.T
+        K[:n, n + m_eq :] = Ca.T
+        K[n : n + m_eq, :n] = A
+        K[n + m_eq :, :n] = Ca
+        rhs = np.concatenate([-qp.q, b, da])
+        try:
+            sol = np.linalg.solve(K, rhs)
+            if not np.allclose(K @ sol, rhs, rtol=0.0, atol=1e-9 * (1 + np.max(np.abs(rhs)))):
+                raise np.linalg.LinAlgError("inaccurate")
+        except np.linalg.LinAlgError:  # dependent active constraints: least squares
+            sol = np.linalg.lstsq(K, rhs, rcond=None)[0]
+        x, mu = sol[:n], sol[n + m_eq :]
+        slack = C @ x - d
+        worst_dual = int(np.argmin(mu)) if mu.size else -1
+        if mu.size and mu[worst_dual] < -tol:
+            active[np.flatnonzero(active)[worst_dual]] = False
+            continue
+        violated = np.where(active, -np.inf, slack / scale)
+        worst_primal = int(np.argmax(violated)) if violated.size else -1
+        if violated.size and violated[worst_primal] > 1e-9:
+            active[worst_primal] = True
+            continue
+        stationarity = P @ x + qp.q + A.T @ sol[n : n + m_eq] + Ca.T @ mu
+        eq_gap = float(np.max(np.abs(A @ x - b))) if b.size else 0.0
+        eq_scale = 1.0 + (float(np.max(np.abs(b))) if b.size else 0.0)
+        ok = np.max(np.abs(stationarity)) <= 1e3 * tol and eq_gap <= 1e-9 * eq_scale
+        if ok:
+            return x, True
+        break
+    return z, False
+
+
 def reference_solution(structure: QPStructure, stage: StageData) -> Reference:
-    """Solve the instant's sparse QP tightly with PIQP and cross-check with Clarabel."""
+    """The instant's sparse QP solved exactly: Clarabel, polished to a KKT certificate.
+
+    Clarabel (tolerances `1e-10`) finds the active set, `polish_kkt` solves the KKT system
+    on it and checks signs and feasibility. PIQP (`eps_abs = 1e-10`) is the cross-check:
+    `cross_check` is how far its first input lies from the certified one. (On this QP
+    class PIQP and Clarabel can stop up to 3e-4 N apart while their objectives agree to
+    1e-7: the cost is flat along some input directions.)
+    """
     import qpsolvers
 
     asm = SparseAssembler(structure)
     qp = asm.assemble(stage).copy()
-    z = _piqp_sparse(qp, REFERENCE_PIQP)
     sol = qpsolvers.solve_problem(qp.to_qpsolvers(), solver="clarabel", **REFERENCE_CLARABEL)
-    if not sol.found:
-        raise RuntimeError("reference Clarabel solve failed")
+    z_piqp = _piqp_sparse(qp, REFERENCE_PIQP)
+    start = np.asarray(sol.x) if sol.found and sol.x is not None else z_piqp
+    z, certified = polish_kkt(qp, start)
+    if not certified:  # keep the better of the two interior-point answers
+        z = min((start, z_piqp), key=qp.objective)
     _, U, s = asm.unpack(z, stage)
-    _, U2, _ = asm.unpack(np.asarray(sol.x), stage)
+    _, U2, _ = asm.unpack(z_piqp, stage)
     row = qp.G @ z - qp.h if qp.G is not None and qp.h.size else np.zeros(0)
     return Reference(
         u0=U[0].copy(),
@@ -343,6 +420,7 @@ def reference_solution(structure: QPStructure, stage: StageData) -> Reference:
         cross_check=float(np.max(np.abs(U[0] - U2[0]))),
         active_rows=int(np.count_nonzero(row >= -1e-7)),
         slack_rows=int(np.count_nonzero(s > 1e-7)),
+        certified=certified,
     )
 
 

@@ -57,9 +57,9 @@ class _Wrong(Path):
         return instant.reference.u0 + 1e-2
 
 
-def test_reference_solvers_agree(recorded):
+def test_references_carry_a_kkt_certificate(recorded):
     _, instants = recorded
-    assert all(inst.reference.cross_check < 1e-6 for inst in instants)
+    assert all(inst.reference.certified for inst in instants)
     assert any(inst.reference.active_rows > 0 for inst in instants)
 
 
@@ -178,3 +178,35 @@ def test_markdown_table_aligns_columns():
     lines = text.splitlines()
     assert len({len(line) for line in lines}) == 1
     assert lines[1].startswith("|-")
+
+
+def test_polish_kkt_finds_the_projection_onto_a_halfplane_and_box():
+    from benchmarks.problems import polish_kkt
+    from vompc_edu.qp import QuadraticProgram
+
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        n = 4
+        c = rng.normal(size=n) * 2
+        a = rng.normal(size=n)
+        b = float(rng.normal())
+        # min 1/2 |z - c|^2  s.t.  a . z <= b: projection onto the half-space (no box)
+        qp = QuadraticProgram(
+            np.eye(n),
+            -c,
+            a[None],
+            np.array([b]),
+            None,
+            None,
+            np.full(n, -np.inf),
+            np.full(n, np.inf),
+        )
+        want = c - max(0.0, a @ c - b) / (a @ a) * a
+        got, ok = polish_kkt(qp, want + 1e-6 * rng.normal(size=n))
+        assert ok
+        np.testing.assert_allclose(got, want, atol=1e-12)
+        # a box instead: the projection is the clip
+        box = QuadraticProgram(np.eye(n), -c, None, None, None, None, -np.ones(n), np.ones(n))
+        got, ok = polish_kkt(box, np.zeros(n))
+        assert ok
+        np.testing.assert_allclose(got, np.clip(c, -1, 1), atol=1e-12)

@@ -285,7 +285,7 @@ def split_table(split_path, summary: dict, fast_name: str, fast_results) -> tupl
         )
     out.append(
         [
-            "rest of make_step (checks, unpack, result)",
+            "rest of make_step (checks, unpack, result; difference of medians)",
             fmt_time(w["rest"]),
             fmt_time(c["rest"]),
             f"{100 * c['rest'] / c['make_step']:.0f} %",

@@ -17,9 +17,8 @@ step (eq. 13) with its own slack, penalised by $\rho s + \tfrac{\sigma}{2} s^2$.
   (IPOPT) built once; per step the VO rows from `vompc_edu.geometry.oca_rows` and the
   references are computed in numpy and passed as parameters with the guess;
 * `DaqpFloor`: DAQP alone on prebuilt condensed matrices (no linearisation, no rows, no
-  assembly): the least any path can cost;
-* `SplitPath`: the fast path's pieces timed one by one from outside.
-
+  assembly): the least a step can cost with this solver;
+* `SplitPath`: the fast path's pieces timed one by one from outside;
 * `DoMPCPeer`: do-mpc on the double integrator (see its docstring for what differs).
 """
 

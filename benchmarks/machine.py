@@ -15,7 +15,7 @@ import sys
 from importlib import metadata
 from pathlib import Path
 
-__all__ = ["THREAD_VARIABLES", "machine_info", "pin_threads"]
+__all__ = ["THREAD_VARIABLES", "describe", "machine_info", "pin_threads"]
 
 THREAD_VARIABLES = (
     "OPENBLAS_NUM_THREADS",
@@ -41,10 +41,15 @@ PACKAGES = (
 
 
 def pin_threads(n: int = 1) -> dict[str, str]:
-    """Set every BLAS/OpenMP thread variable not already set to `n`; return their values."""
-    for name in THREAD_VARIABLES:
-        os.environ.setdefault(name, str(n))
-    return {name: os.environ[name] for name in THREAD_VARIABLES}
+    """Set every BLAS/OpenMP thread variable not already set to `n`; return their values.
+
+    Only before numpy is imported, when it can take effect: a process that imported numpy
+    already (a test run, say) keeps its environment unchanged.
+    """
+    if "numpy" not in sys.modules:
+        for name in THREAD_VARIABLES:
+            os.environ.setdefault(name, str(n))
+    return {name: os.environ.get(name, "") for name in THREAD_VARIABLES}
 
 
 def _cpu_model() -> str:

@@ -7,14 +7,22 @@ the agreement check can fail, and that the helpers reproduce what the library do
 
 from __future__ import annotations
 
+import sys
+from pathlib import Path as _Path
+
 import numpy as np
 import pytest
 
 pytest.importorskip("casadi", reason="casadi is not installed (the `bench` extra)")
 
-from benchmarks.bench_accuracy import closed_loop_cost
-from benchmarks.bench_step import TOL_TIGHT, run_paths, summarise
-from benchmarks.peers import (
+# `benchmarks/` is not an installed package: make the checkout importable under bare `pytest`
+_ROOT = str(_Path(__file__).resolve().parents[1])
+if _ROOT not in sys.path:
+    sys.path.insert(0, _ROOT)
+
+from benchmarks.bench_accuracy import closed_loop_cost  # noqa: E402
+from benchmarks.bench_step import TOL_TIGHT, run_paths, summarise  # noqa: E402
+from benchmarks.peers import (  # noqa: E402
     CasadiPeer,
     CvxpyRebuilt,
     DaqpFloor,
@@ -24,15 +32,15 @@ from benchmarks.peers import (
     asr_rk4_casadi,
     dompc_available,
 )
-from benchmarks.problems import (
+from benchmarks.problems import (  # noqa: E402
     attach_references,
     di_scenario,
     paper_scenario,
     prime,
     record_instants,
 )
-from benchmarks.timing import markdown_table, round_robin
-from vompc_edu.sim import Simulation
+from benchmarks.timing import markdown_table, round_robin  # noqa: E402
+from vompc_edu.sim import Simulation  # noqa: E402
 
 HORIZON = 6
 

@@ -27,11 +27,11 @@ from __future__ import annotations
 import time
 import warnings
 from dataclasses import dataclass
+from types import SimpleNamespace
 
 import numpy as np
 
 from benchmarks.problems import Instant, condensed_working_qp, prime
-from vompc_edu.geometry import oca_rows
 from vompc_edu.qp import StageData
 from vompc_edu.sim import Simulation
 
@@ -94,6 +94,8 @@ class RobotConfig:
     leader: object
     settings: object
     model: object
+    controller: object = None
+    """The library's controller of this robot: the source of the OCA rows every peer uses."""
 
     @classmethod
     def from_sim(cls, sim: Simulation, i: int) -> RobotConfig:
@@ -108,58 +110,22 @@ class RobotConfig:
             leader=sim.scenario.leader,
             settings=sim.settings,
             model=sim.model,
+            controller=sim.controllers[i],
         )
 
 
 def oca_for(cfg: RobotConfig, Xg: np.ndarray, instant: Instant) -> dict:
-    """OCA rows `(N, M)` of eq. (13) at the guessed states, computed by `oca_rows`.
+    """OCA rows `(N, M)` of eq. (13) at the guessed states: the library controller's own.
 
-    Row `k` is built from the guessed state `k` and every other disc at `t + k dt`
-    (obstacles at constant velocity, robots from the broadcast plan); sources are the
-    obstacles, then the other robots (responsibility 1 and 1/2 by default).
+    `VOMPCController.oca_rows_along` builds row `k` from the guessed state `k` and every
+    other disc at `t + k dt` (obstacles at constant velocity, robots from the broadcast
+    plan), turned by `passing_angle`; every peer takes these same rows as parameters.
     """
-    s = cfg.settings
-    N, dt = s.horizon, s.dt
-    obstacles, team = instant.obstacles, instant.team
-    model = cfg.model
-    n_obs = len(obstacles) if s.avoid_obstacles else 0
-    others = (
-        np.array([j for j in range(team.n_robots) if j != cfg.index], dtype=int)
-        if s.avoid_robots
-        else np.zeros(0, dtype=int)
-    )
-    M = n_obs + others.size
-    p_a = Xg[:, None, :2]
-    v_a = model.world_velocity(Xg, check=False)[:, None, :]
-    p_b = np.empty((N, M, 2))
-    v_b = np.empty((N, M, 2))
-    radius = np.empty(M)
-    resp = np.empty(M)
-    if n_obs:
-        lead = dt * np.arange(N)
-        p_b[:, :n_obs] = obstacles.positions[None] + lead[:, None, None] * obstacles.velocities
-        v_b[:, :n_obs] = obstacles.velocities[None]
-        radius[:n_obs] = obstacles.radii
-        resp[:n_obs] = s.obstacle_responsibility
-    if others.size:
-        p_b[:, n_obs:] = team.positions[others, :N].transpose(1, 0, 2)
-        v_b[:, n_obs:] = team.velocities[others, :N].transpose(1, 0, 2)
-        radius[n_obs:] = team.radii[others]
-        resp[n_obs:] = s.robot_responsibility
-    radius += cfg.safety_radius
-    if M == 0:
+    N = cfg.settings.horizon
+    rows = cfg.controller.oca_rows_along(Xg, instant.obstacles, instant.team)
+    if rows is None:
         return {"normals": np.zeros((N, 0, 2)), "offsets": np.zeros((N, 0)), "rows": None}
-    rows = oca_rows(p_a, v_a, p_b, v_b, radius, s.tau, dt, resp, validate=False)
-    sources = [("obstacle", j) for j in range(n_obs)] + [("robot", int(j)) for j in others]
-    return {
-        "normals": rows.normals,
-        "offsets": rows.offsets,
-        "rows": rows,
-        "v_rel": v_a - v_b,
-        "p_rel": p_b - p_a,
-        "radius": radius,
-        "sources": tuple(sources),
-    }
+    return {**rows, "rows": SimpleNamespace(u=rows["escape"], inside=rows["inside"])}
 
 
 def references_for(cfg: RobotConfig, instant: Instant) -> tuple[np.ndarray, np.ndarray]:
@@ -231,13 +197,11 @@ class LibraryPath(Path):
 
 
 class SplitPath(Path):
-    """The fast path's pieces timed separately (private calls; see the module docstring).
+    """The fast path's pieces, from `StepResult.timings` of a full `make_step`.
 
-    guess (`_initial_guess`), linearise (`_stage` minus its VO rows: RK4 with Jacobians,
-    output map, references), VO rows (`_oca`), assemble (`assembler.assemble`), solve
-    (`_solve_qp`), in wall and process CPU time. The unit's checks, unpacking and the
-    `StepResult` are not included; the time VO rows take inside `_stage` is taken to be
-    that of the separate `_oca` call.
+    guess, linearise (RK4 with Jacobians, output map, references), VO rows, assemble, solve,
+    in wall time measured inside the step; the CPU column splits the step's CPU time in the
+    same proportions.
     """
 
     group = "split"
@@ -261,30 +225,18 @@ class SplitPath(Path):
 
     def step(self, instant: Instant) -> np.ndarray:  # noqa: D102
         c = self.controllers[instant.robot]
-        pc, cp = time.perf_counter, time.process_time
-        obs, team = instant.obstacles, instant.team
-        marks = [(pc(), cp())]
-        Xg, Ug = c._initial_guess(instant.x0, instant.t)
-        marks.append((pc(), cp()))
-        stage, _ = c._stage(instant.x0, instant.t, Xg, Ug, obs, team)
-        marks.append((pc(), cp()))
-        c._oca(Xg, obs, team)
-        marks.append((pc(), cp()))
-        qp = c.solver.assembler.assemble(stage)
-        marks.append((pc(), cp()))
-        z, status, _ = c.solver._solve_qp(qp)
-        marks.append((pc(), cp()))
+        cpu = time.process_time()
+        res = c.make_step(instant.x0, instant.t, instant.obstacles, instant.team)
+        cpu = time.process_time() - cpu
         if self.recording:
-            for clock, store in ((0, self.pieces), (1, self.cpu_pieces)):
-                t = [m[clock] for m in marks]
-                vo = t[3] - t[2]
-                values = (t[1] - t[0], (t[2] - t[1]) - vo, vo, t[4] - t[3], t[5] - t[4])
-                for key, value in zip(self.PIECES, values, strict=True):
-                    store[key].append(value)
-        if z is None:
-            raise RuntimeError(f"split solve failed: {status}")
-        _, U, _ = c.solver.assembler.unpack(z, stage)
-        return U[0].copy()
+            t = res.timings
+            values = (t["guess"], t["linearise"], t["vo_rows"], t["assemble"], t["solve"])
+            # CPU time is measured for the whole step; the pieces share it as wall time does
+            scale = cpu / max(t["total"], 1e-12)
+            for key, value in zip(self.PIECES, values, strict=True):
+                self.pieces[key].append(value)
+                self.cpu_pieces[key].append(value * scale)
+        return res.input
 
 
 class DaqpFloor(Path):

@@ -236,20 +236,13 @@ def shifted_guess(plan, x0: np.ndarray, horizon: int, model, dt: float):
 def prime(controller: VOMPCController, instant: Instant) -> None:
     """Give `controller` the plan `instant` was recorded with, so its guess is the same.
 
-    Uses `controller.set_plan(X, U, t)` when the library has it, else the controller's
-    private plan attributes (the only private access of the step benchmarks).
+    Uses `VOMPCController.set_plan(X, U, t)`.
     """
-    dt = controller.settings.dt
-    setter = getattr(controller, "set_plan", None)
     if instant.plan is None:
         controller.reset()
         return
     X, U = instant.plan
-    if setter is not None:
-        setter(X, U, instant.t - dt)
-    else:
-        controller._plan_X, controller._plan_U = X, U
-        controller._plan_time = instant.t - dt
+    controller.set_plan(X, U, instant.t - controller.settings.dt)
 
 
 def record_instants(

@@ -24,7 +24,13 @@ How and when to regenerate
 --------------------------
 From the repository root::
 
-    PYTHONPATH=. python scripts/make_golden.py
+    PYTHONPATH=. python scripts/make_golden.py            # the golden runs
+    PYTHONPATH=. python scripts/make_golden.py --stages   # and the recorded QPs
+
+The recorded QPs are test *inputs*: they stay valid while the QP itself (cost,
+constraints, model, scenario) is unchanged, whichever solver made the run they were taken
+from, so they are rewritten only with `--stages`. A change of solver moves the golden runs
+(the closed loop of `paper_obstacles` is chaotic) but not the meaning of the stages.
 
 Regenerate only after an *intended* change of behaviour: the cost or constraints of the
 QP, a model, a scenario file, the default settings or the default solver. Say in the
@@ -36,6 +42,7 @@ running the script twice on the same code gives the same files.
 
 from __future__ import annotations
 
+import argparse
 import json
 import platform
 import sys
@@ -235,7 +242,14 @@ def structure_fields(structure) -> dict:
     }
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description="Regenerate the recorded test data.")
+    parser.add_argument(
+        "--stages",
+        action="store_true",
+        help="also rewrite tests/golden/stages.npz (the recorded QPs; see the module docstring)",
+    )
+    args = parser.parse_args(argv)
     GOLDEN.mkdir(parents=True, exist_ok=True)
     arrays: dict[str, np.ndarray] = {}
     index = []
@@ -276,6 +290,8 @@ def main() -> None:
                 }
             )
             print(f"  stage {k}: {name} t = {t:.1f} s robot {robot}: {reason}")
+    if not args.stages:
+        return
     arrays["index_json"] = np.asarray(json.dumps(index))
     path = GOLDEN / "stages.npz"
     np.savez_compressed(path, **arrays)

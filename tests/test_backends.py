@@ -18,6 +18,7 @@ import pytest
 import qpsolvers
 
 from vompc_edu.backends import (
+    AUTO_DENSE_INPUTS,
     FEASIBILITY_TOL,
     QPSolution,
     QPSolver,
@@ -50,7 +51,6 @@ RECORDED = load_recorded()
 
 SOLVERS: dict[tuple[str, str], tuple[float, int, str]] = {
     # (backend, solver): (atol of the first input [N], reported failures allowed, why)
-    ("direct", "auto"): (1e-5, 0, "DAQP, or PIQP when many slacks are active (as those)"),
     ("direct", "daqp"): (1e-7, 0, "dual active set: exact up to rounding (measured 4e-9)"),
     ("direct", "piqp"): (1e-5, 0, "interior point at eps_abs 1e-8, eps_rel 1e-9 (1.3e-6)"),
     ("direct", "osqp"): (
@@ -194,7 +194,7 @@ def test_unknown_solver_error_lists_the_available_ones():
     assert issubclass(UnknownSolverError, ValueError)
 
 
-def test_auto_resolves_per_backend():
+def test_auto_resolves_by_horizon_and_backend():
     small = QPStructure(
         horizon=5,
         nx=4,
@@ -205,13 +205,18 @@ def test_auto_resolves_per_backend():
         input_bound=np.ones(2),
         regularisation=np.zeros(4),
     )
-    assert resolve_solver("direct", "auto", small) == "auto"
+    large = QPStructure(**{**small.__dict__, "horizon": AUTO_DENSE_INPUTS})
+    assert small.n_inputs <= AUTO_DENSE_INPUTS < large.n_inputs
+    assert resolve_solver("direct", "auto", small) == "daqp"
+    assert resolve_solver("direct", "auto", large) == "piqp"
+    assert make_solver("direct", "auto", small).form == "condensed"
+    assert make_solver("direct", "auto", large).form == "sparse"
     assert resolve_solver("qpsolvers", "auto", small) == "piqp"
     assert resolve_solver("cvxpy", "auto", small) == "clarabel"
     assert resolve_solver("direct", "osqp", small) == "osqp"
 
 
-def _auto_stage(st: QPStructure, rng, infeasible_rows: bool) -> StageData:
+def _soft_stage(st: QPStructure, rng, infeasible_rows: bool) -> StageData:
     N, nx, nu, M = st.horizon, st.nx, st.nu, st.slots
     A = np.tile(np.eye(nx), (N, 1, 1))
     A[:, :2, 2:] = 0.5 * np.eye(2)
@@ -237,7 +242,9 @@ def _auto_stage(st: QPStructure, rng, infeasible_rows: bool) -> StageData:
     )
 
 
-def test_auto_uses_daqp_with_few_slacks_and_hands_over_to_piqp_with_many():
+@pytest.mark.parametrize("infeasible_rows", [False, True])
+def test_daqp_soft_rows_give_the_explicit_slack_optimum(infeasible_rows):
+    """DAQP's weighted soft rows are the QP's L1 + quadratic slack, row by row."""
     st = QPStructure(
         horizon=10,
         nx=4,
@@ -249,21 +256,23 @@ def test_auto_uses_daqp_with_few_slacks_and_hands_over_to_piqp_with_many():
         regularisation=np.zeros(4),
         slack_per_row=True,
     )
-    rng = np.random.default_rng(3)
-    for infeasible_rows, expected in ((False, "daqp"), (True, "piqp")):
-        stage = _auto_stage(st, rng, infeasible_rows)
-        sol = make_solver("direct", "auto", st).solve(stage)
-        ref = qpsolvers.solve_problem(
-            SparseAssembler(st).assemble(stage).to_qpsolvers(), solver="clarabel"
-        )
-        assert sol.found
-        assert sol.solver == expected
-        nX = st.n_states
-        np.testing.assert_allclose(sol.U.reshape(-1), ref.x[nX : nX + st.n_inputs], atol=1e-5)
-        if infeasible_rows:
-            assert np.all(sol.s > 1.0)  # every row needs slack: more than DAQP keeps
-        else:
-            assert np.all(sol.s == 0.0)
+    stage = _soft_stage(st, np.random.default_rng(3), infeasible_rows)
+    sol = make_solver("direct", "daqp", st).solve(stage)
+    ref = qpsolvers.solve_problem(
+        SparseAssembler(st).assemble(stage).to_qpsolvers(),
+        solver="clarabel",
+        tol_gap_abs=1e-10,
+        tol_gap_rel=1e-10,
+        tol_feas=1e-10,
+    )
+    nX, nU = st.n_states, st.n_inputs
+    assert sol.found
+    np.testing.assert_allclose(sol.U.reshape(-1), ref.x[nX : nX + nU], atol=1e-6)
+    np.testing.assert_allclose(sol.s, ref.x[nX + nU :], atol=1e-6)
+    if infeasible_rows:
+        assert np.all(sol.s > 1.0)  # every row needs slack
+    else:
+        assert np.all(sol.s == 0.0)
 
 
 # ------------------------------------------------------------- same first input

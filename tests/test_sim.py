@@ -358,29 +358,29 @@ GOLDEN_TOL = {
     # state (see `sensitivity` in the golden files), so a change that keeps the behaviour
     # passes; a change of the behaviour moves these by far more.
     "paper_formation": {
-        "mean_tracking_error": 0.25,  # [m] spread 0.10
-        "min_robot_clearance": 0.03,  # [m] spread 0.014
+        "mean_tracking_error": 0.25,  # [m] spread 0 with DAQP soft rows (0.10 seen before)
+        "min_robot_clearance": 0.03,  # [m] spread 0 (0.014 seen before)
         "min_robot_distance": 0.03,
         "final_tracking_error": 1e-3,  # [m] spread 1e-13: every robot reaches its slot
         "final_formation_error": 1e-3,
         "max_abs_input": 1e-6,  # [N] saturates at the bound
-        "slack_total": 2.0,  # [m/s] spread 0.74
+        "slack_total": 2.0,  # [m/s] spread 0 (0.74 seen before)
         "slack_max": 0.01,
-        "steps_with_slack": 8,  # spread 3
+        "steps_with_slack": 8,  # spread 0 (3 seen before)
     },
     "paper_obstacles": {
         # The robots' order round the obstacles and each other flips under perturbations
         # of 1e-9 m, so path-dependent numbers are only reproducible to their spread.
-        "mean_tracking_error": 1.0,  # [m] spread 0.46 (robots take other ways round)
-        "min_obstacle_clearance": 0.07,  # [m] spread 0.022
-        "min_robot_clearance": 0.6,  # [m] spread 0.27 (which robots pass close varies)
+        "mean_tracking_error": 1.0,  # [m] spread 0.17 (0.46 seen: robots take other ways round)
+        "min_obstacle_clearance": 0.25,  # [m] spread 0.113: which robot passes closest varies
+        "min_robot_clearance": 0.6,  # [m] spread 0.024 (0.27 seen: which robots pass close varies)
         "min_robot_distance": 0.6,
         "final_tracking_error": 1e-3,  # [m] spread 5e-8
         "final_formation_error": 1e-3,
         "max_abs_input": 1e-6,  # [N] saturates at the bound
-        "slack_total": 30.0,  # [m/s] spread 7.2
-        "slack_max": 1.6,  # spread 0.53
-        "steps_with_slack": 35,  # spread 10
+        "slack_total": 30.0,  # [m/s] spread 7.0
+        "slack_max": 1.6,  # spread 0.73
+        "steps_with_slack": 35,  # spread 11
     },
 }
 GOLDEN_EXACT = (

@@ -13,8 +13,9 @@ Three backends solve the same QP (`vompc_edu.qp`):
 Every unit returns a `QPSolution` and never raises for a numerical failure: it reports a
 status. Inputs are checked finite before a solve; the answer is checked finite and
 feasible within `FEASIBILITY_TOL` after it. On the direct backend `"auto"` is DAQP on the
-condensed form with slack variables added on demand, handing over to PIQP on the sparse
-form when a step needs many slacks; on qpsolvers it is PIQP, on cvxpy Clarabel.
+condensed form (the OCA rows as DAQP's weighted soft rows) for short horizons and PIQP on
+the sparse form for long ones (`AUTO_DENSE_INPUTS`); on qpsolvers it is PIQP, on cvxpy
+Clarabel.
 """
 
 from __future__ import annotations
@@ -37,6 +38,7 @@ from vompc_edu.qp import (
 )
 
 __all__ = [
+    "AUTO_DENSE_INPUTS",
     "FEASIBILITY_TOL",
     "QPSolution",
     "QPSolver",
@@ -182,134 +184,101 @@ _DAQP_STATUS = {
 }
 
 
-def _daqp_sense(lam: np.ndarray) -> np.ndarray:
-    """DAQP's warm-start flags from multipliers: active (1), and lower bound active (+2)."""
-    sense = np.zeros(lam.size, dtype=np.int32)
-    sense[lam > 0] = 1
-    sense[lam < 0] = 3
+def _daqp_sense(lam: np.ndarray, base: np.ndarray) -> np.ndarray:
+    """DAQP's warm-start flags: `base` (e.g. soft rows) plus active (1) and lower (+2)."""
+    sense = base.copy()
+    sense[lam > 0] |= 1
+    sense[lam < 0] |= 3
     return sense
 
 
-class DaqpDirect(QPSolver):
-    r"""DAQP (dual active set) on the condensed form, with slack variables added on demand.
+_DAQP_SOFT = 8
+"""DAQP's `sense` bit of a soft constraint."""
 
-    The soft QP has one slack per OCA row, most of them zero at the optimum, and a dense
-    solver pays for every variable. So the unit solves the QP with only a working set
-    $\mathcal S$ of slack variables (the others fixed at zero) and checks the exact-penalty
-    certificate of the full problem: a slack $s_j \notin \mathcal S$ may stay at zero
-    exactly when its rows' multipliers satisfy $\sum_{r \to j} \lambda_r \le \rho$
-    (stationarity in $s_j$ with $\mu_j = \rho - \sum \lambda_r \ge 0$). Slacks that fail
-    the test join $\mathcal S$ and the QP is solved again; when none fail, the point with
-    $s_j = 0$ outside $\mathcal S$ satisfies the KKT conditions of the full QP, so it is
-    its optimum. $\mathcal S$ starts from the slacks in use at the previous step. When a
-    working QP is infeasible, a phase-one QP with one slack per source (small and always
-    feasible) tells which rows cannot hold, and their slacks join $\mathcal S$.
+
+class DaqpDirect(QPSolver):
+    r"""DAQP (dual active set) on the condensed form, the OCA rows as soft constraints.
+
+    The condensed QP has one slack per OCA row; a dense solver would pay for each as a
+    variable. DAQP instead takes a row as *soft*: it solves
+    $\min \tfrac12 U^T H U + f^T U + \sum_r (w_r s_r + s_r^2 / (2 \rho_r))$ subject to
+    $G_r U \le h_r + s_r$, $s_r \ge 0$ in its dual, with one weight pair per row in the
+    units of the original problem. With $w_r$ the L1 slack weight and $\rho_r = 1/\sigma$
+    ($\sigma$ the quadratic slack weight) that is exactly the slack penalty of the QP, so
+    the optimum is the same and the slack is the row's violation,
+    $s_r = \max(0, G_r U - h_r)$. The workspace persists between steps and is warm-started
+    from the last active set. With one slack shared per source (`slack_per_row=False`) the
+    rows are coupled through their slack and the full condensed QP is solved instead.
     """
 
     backend, name, form, module = "direct", "daqp", "condensed", "daqp"
-    description = "dual active-set, dense; condensed form; slacks added on demand, warm start"
-    max_rounds = 8
-    max_working: int | None = None
-    """Give up (status `"working_set_limit"`) when more slacks than this are needed."""
+    description = "dual active set, dense; condensed form; OCA rows as weighted soft rows"
 
     def __init__(self, structure: QPStructure, time_limit: float | None = None) -> None:
         super().__init__(structure, time_limit)
-        self._working: np.ndarray = np.zeros(0, dtype=np.int64)
-        self._sense: dict[int, np.ndarray] = {}
-        self._columns = structure.slack_columns()
+        self._model = None
+        self._sense: np.ndarray | None = None
 
-    def _solve_working(self, qp, row_slack: np.ndarray, k: int, opts: dict):
-        """Solve with `k` slack variables; row `r` uses slack `row_slack[r]` (-1: none)."""
-        import daqp
-
-        nU = self.structure.n_inputs
-        n = nU + k
-        H = np.zeros((n, n))
-        H[:nU, :nU] = qp.P[:nU, :nU]
-        idx = np.arange(nU, n)
-        H[idx, idx] = self.structure.weights.slack_quadratic
-        f = np.empty(n)
-        f[:nU] = qp.q[:nU]
-        f[nU:] = self.structure.weights.slack
-        m = qp.h.size
-        A = np.zeros((m, n))
-        A[:, :nU] = qp.G[:, :nU]
-        rows = np.flatnonzero(row_slack >= 0)
-        A[rows, nU + row_slack[rows]] = -1.0
-        bupper = np.concatenate([qp.ub[:nU], np.full(k, 1e30), qp.h])
-        blower = np.concatenate([qp.lb[:nU], np.zeros(k), np.full(m, -1e30)])
-        sense = self._sense.get(k)
-        if sense is None or sense.size != bupper.size:
-            sense = np.zeros(bupper.size, dtype=np.int32)
-        x, _fval, exitflag, info = daqp.solve(H, f, A, bupper, blower, sense, **opts)
-        iterations = info.get("iterations") if isinstance(info, dict) else None
-        lam = info.get("lam") if isinstance(info, dict) else None
-        return x, exitflag, iterations, lam
-
-    def _row_slack(self, working: np.ndarray) -> np.ndarray:
-        """Each row's position in `working` (sorted slack indices), or -1."""
-        position = np.searchsorted(working, self._columns)
-        found = position < working.size
-        found[found] = working[position[found]] == self._columns[found]
-        return np.where(found, position, -1)
-
-    def _violated_by_phase_one(self, qp, opts: dict) -> np.ndarray | None:
-        """Slack indices of the rows a shared-slack solve cannot satisfy.
-
-        One slack per source shared by its rows keeps the QP small and always feasible; the
-        rows its optimum still violates are the ones that need their own slack.
-        """
+    def _soft_problem(self, qp):
         st = self.structure
-        M = st.slots
-        shared = np.tile(np.arange(M), st.horizon)
-        x, flag, _its, _lam = self._solve_working(qp, shared, M, opts)
-        if flag not in (1, 2):
-            return None
-        U = x[: st.n_inputs]
-        violated = qp.G[:, : st.n_inputs] @ U - qp.h > 1e-9
-        return np.unique(self._columns[violated])
+        nU = st.n_inputs
+        H = np.ascontiguousarray(qp.P[:nU, :nU])
+        f = np.ascontiguousarray(qp.q[:nU])
+        A = np.ascontiguousarray(qp.G[:, :nU])
+        m = qp.h.size
+        bupper = np.concatenate([qp.ub[:nU], qp.h])
+        blower = np.concatenate([qp.lb[:nU], np.full(m, -1e30)])
+        return H, f, A, bupper, blower
 
     def _solve_qp(self, qp):
+        import daqp
+
         st = self.structure
-        nU, nS = st.n_inputs, st.n_slack
+        if not st.slack_per_row or qp.h.size == 0:
+            return self._solve_full(qp)
+        nU = st.n_inputs
+        H, f, A, bupper, blower = self._soft_problem(qp)
+        base = np.zeros(bupper.size, dtype=np.int32)
+        base[nU:] = _DAQP_SOFT
+        sense = self._sense if self._sense is not None else base
+        if self._model is None:
+            model = daqp.Model()
+            model.setup(H, f, A, bupper, blower, sense)
+            rho = np.zeros(bupper.size)
+            rho[nU:] = 1.0 / max(st.weights.slack_quadratic, 1e-12)
+            w = np.zeros(bupper.size)
+            w[nU:] = st.weights.slack
+            model.soft_weights(rho_l=rho, rho_u=rho, w_l=w, w_u=w)
+            if self.time_limit is not None:
+                model.settings = {"time_limit": float(self.time_limit)}
+            self._model = model
+        else:
+            self._model.update(H=H, f=f, A=A, bupper=bupper, blower=blower, sense=sense)
+        x, _fval, exitflag, info = self._model.solve()
+        iterations = info.get("iterations") if isinstance(info, dict) else None
+        if exitflag in (1, 2):
+            lam = info.get("lam")
+            self._sense = _daqp_sense(lam, base) if lam is not None else None
+            z = np.empty(qp.n)
+            z[:nU] = x
+            z[nU:] = np.maximum(0.0, A @ x - qp.h)
+            return z, "solved", iterations
+        self._sense = None
+        return None, _DAQP_STATUS.get(exitflag, f"exitflag {exitflag}"), iterations
+
+    def _solve_full(self, qp):
+        import daqp
+
+        bupper = np.concatenate([qp.ub, qp.h])
+        blower = np.concatenate([qp.lb, np.full(qp.h.size, -1e30)])
+        bupper[~np.isfinite(bupper)] = 1e30
+        sense = np.zeros(bupper.size, dtype=np.int32)
         opts = {} if self.time_limit is None else {"time_limit": float(self.time_limit)}
-        working = self._working[self._working < nS]
-        iterations = 0
-        phase_one_done = False
-        for _ in range(self.max_rounds):
-            x, flag, its, lam = self._solve_working(
-                qp, self._row_slack(working), working.size, opts
-            )
-            iterations += its or 0
-            if flag in (1, 2) and lam is not None:
-                self._sense[working.size] = _daqp_sense(lam)
-                row_lam = lam[nU + working.size :]
-                pull = np.bincount(self._columns, weights=np.maximum(row_lam, 0.0), minlength=nS)
-                pull[working] = 0.0
-                extra = np.flatnonzero(pull > st.weights.slack * (1.0 + 1e-9))
-                if extra.size == 0:
-                    z = np.zeros(nU + nS)
-                    z[:nU] = x[:nU]
-                    z[nU + working] = x[nU:]
-                    # next step starts from the slacks in use now, not from every slack tried
-                    self._working = working[x[nU:] > 1e-9]
-                    return z, "solved", iterations
-                working = np.union1d(working, extra)
-            elif flag == -1 and working.size < nS:
-                needed = None if phase_one_done else self._violated_by_phase_one(qp, opts)
-                phase_one_done = True
-                if needed is None or np.all(np.isin(needed, working)):
-                    needed = np.arange(nS)
-                working = np.union1d(working, needed)
-            else:
-                self._working = np.zeros(0, dtype=np.int64)
-                self._sense.clear()
-                return None, _DAQP_STATUS.get(flag, f"exitflag {flag}"), iterations
-            if self.max_working is not None and working.size > self.max_working:
-                self._working = np.zeros(0, dtype=np.int64)
-                return None, "working_set_limit", iterations
-        self._working = working
-        return None, "max_iter", iterations
+        x, _fval, exitflag, info = daqp.solve(qp.P, qp.q, qp.G, bupper, blower, sense, **opts)
+        iterations = info.get("iterations") if isinstance(info, dict) else None
+        if exitflag in (1, 2):
+            return x, "solved", iterations
+        return None, _DAQP_STATUS.get(exitflag, f"exitflag {exitflag}"), iterations
 
 
 class OsqpDirect(QPSolver):
@@ -553,50 +522,14 @@ def _cvxpy_unit(solver: str) -> type[QPSolver]:
     return type(f"Cvxpy_{solver}", (CvxpyUnit,), {"name": solver})
 
 
-class AutoDirect(QPSolver):
-    """DAQP with slacks on demand while few slacks are active, PIQP on the sparse form beyond.
-
-    Most control steps need no slack or a few (DAQP on a small dense QP, tens of
-    microseconds); in a tight encounter many rows may need slack, and the dense QP grows
-    with every one while the sparse form does not. The step's result names the solver that
-    produced it.
-    """
-
-    backend, name, form, module = "direct", "auto", "condensed", "daqp"
-    description = "daqp with slacks on demand; piqp (sparse) when many slacks are active"
-
-    def __init__(self, structure: QPStructure, time_limit: float | None = None) -> None:
-        self.structure = structure
-        self.time_limit = time_limit
-        self.dense = DaqpDirect(structure, time_limit)
-        self.dense.max_working = max(16, 4 * structure.slots)
-        self.sparse = PiqpDirect(structure, time_limit)
-        self.assembler = self.dense.assembler
-        self.last_qp = None
-
-    @classmethod
-    def installed(cls) -> bool:
-        """Both DAQP and PIQP are needed."""
-        return _installed("daqp") and _installed("piqp")
-
-    def solve(self, stage: StageData) -> QPSolution:
-        """DAQP first; PIQP on the sparse form when DAQP gives up or fails."""
-        first = self.dense.solve(stage)
-        self.last_qp = self.dense.last_qp
-        if first.found:
-            return first
-        second = self.sparse.solve(stage)
-        second.assemble_time += first.assemble_time
-        second.solve_time += first.solve_time
-        self.last_qp = self.sparse.last_qp
-        return second
-
-
 # --------------------------------------------------------------------------- registry
 
-_DIRECT: dict[str, type[QPSolver]] = {
-    u.name: u for u in (AutoDirect, DaqpDirect, OsqpDirect, PiqpDirect)
-}
+_DIRECT: dict[str, type[QPSolver]] = {u.name: u for u in (DaqpDirect, OsqpDirect, PiqpDirect)}
+
+AUTO_DENSE_INPUTS = 120
+"""`"auto"` on the direct and qpsolvers backends takes DAQP on the condensed form while the
+horizon has at most this many input variables `N nu` (its cost grows with their cube),
+PIQP on the sparse form beyond."""
 
 
 def available_solvers(backend: str = "direct") -> tuple[str, ...]:
@@ -640,8 +573,9 @@ def resolve_solver(backend: str, solver: str, structure: QPStructure) -> str:
     """The concrete solver name for `solver` (which may be `"auto"`), or UnknownSolverError."""
     names = available_solvers(backend)
     if solver == "auto":
+        small = structure.n_inputs <= AUTO_DENSE_INPUTS
         preferred = {
-            "direct": ("auto", "piqp", "daqp", "osqp"),
+            "direct": ("daqp", "piqp", "osqp") if small else ("piqp", "daqp", "osqp"),
             "qpsolvers": ("piqp", "clarabel", "osqp"),
             "cvxpy": ("clarabel", "piqp", "osqp"),
         }[backend]

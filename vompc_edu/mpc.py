@@ -198,6 +198,11 @@ class StepResult:
     """QPs solved (successive-linearisation iterations)."""
     attempts: list[tuple[str, str, str]] = field(default_factory=list)
     """`(backend, solver, status)` of every solve attempted, in order."""
+    timings: dict[str, float] = field(default_factory=dict)
+    """Wall time [s] of the step's pieces, summed over iterations and attempts: `guess`,
+    `linearise` (dynamics and outputs along the guess, references), `vo_rows` (the OCA
+    rows), `assemble` (the QP's matrices), `solve` (the solver calls), `total` (the whole
+    `make_step`, checks and result included)."""
     time: float = 0.0
     """Time `t_k` of the step [s]."""
 
@@ -278,6 +283,8 @@ class VOMPCController:
         self._plan_X: np.ndarray | None = None
         self._plan_U: np.ndarray | None = None
         self._plan_time: float | None = None
+        self._vo_time = 0.0
+        """Wall time [s] of the last step's OCA rows (read into `StepResult.timings`)."""
         self._build(self._slots_needed(n_obstacles))
 
     # ------------------------------------------------------------------ structure
@@ -325,6 +332,20 @@ class VOMPCController:
     def reset(self) -> None:
         """Forget the previous plan (the next step starts from a zero-input rollout)."""
         self._plan_X = self._plan_U = self._plan_time = None
+
+    def set_plan(self, states, inputs, t: float) -> None:
+        """Take `(states (N+1, nx), inputs (N, nu))` as the plan made at time `t` [s].
+
+        The next `make_step` at `t + dt` then linearises around it shifted by one step, as
+        if this controller had made it (e.g. to replay a recorded instant).
+        """
+        N, nx, nu = self.settings.horizon, self.model.nx, self.model.nu
+        X = _as_array(states, (N + 1, nx), "states")
+        U = _as_array(inputs, (N, nu), "inputs")
+        t = float(t)
+        if not math.isfinite(t):
+            raise ValueError("t must be finite")
+        self._plan_X, self._plan_U, self._plan_time = X.copy(), U.copy(), t
 
     @property
     def plan(self) -> tuple[np.ndarray, np.ndarray] | None:
@@ -402,7 +423,9 @@ class VOMPCController:
             targets[:] = team.positions[self._neighbour_index, 1:].transpose(1, 0, 2)
             targets += self._formation_shift
         G, h = buf["G"], buf["h"]
-        rows = self._oca(Xg, obstacles, team)
+        t_vo = time.perf_counter()
+        rows = self.oca_rows_along(Xg, obstacles, team)
+        self._vo_time = time.perf_counter() - t_vo
         used = 0 if rows is None else rows["normals"].shape[1]
         if used < buf.get("used", 0):  # sources removed since the last step: inert again
             G[:, used:] = 0.0
@@ -430,12 +453,17 @@ class VOMPCController:
             out += [("robot", j) for j in range(team.n_robots) if j != self.index]
         return out
 
-    def _oca(self, Xg, obstacles: Obstacles, team: TeamPlan | None):
-        """OCA rows `(N, used)` from the guessed states (eq. 13 along the horizon).
+    def oca_rows_along(self, guess: np.ndarray, obstacles: Obstacles, team: TeamPlan | None):
+        """The OCA rows of a step, `(N, used)`, from guessed states (eq. 13 along the horizon).
 
-        Row `k` uses the robot's guessed state `k` and every other disc predicted to
-        `t + k dt` (obstacles at constant velocity, robots from their broadcast plans).
+        Row `k` uses the robot's guessed state `guess[k]` (`guess` is `(N, nx)`, row 0 the
+        measured state) and every other disc predicted to `t + k dt` (obstacles at constant
+        velocity, robots from their broadcast plans), turned by `passing_angle`. Returns
+        `None` without sources, else a mapping with `normals (N, M, 2)`, `offsets (N, M)`
+        (the rows `normal @ v <= offset` on the world velocity of state `k + 1`), `escape`,
+        `inside`, `v_rel`, `p_rel`, `radius (M,)` and `sources`.
         """
+        Xg = np.asarray(guess, dtype=float)
         s = self.settings
         N, dt = s.horizon, s.dt
         n_obs = len(obstacles) if s.avoid_obstacles else 0
@@ -551,6 +579,7 @@ class VOMPCController:
         self, x0, t: float, obstacles: Obstacles | None = None, team: TeamPlan | None = None
     ) -> StepResult:
         """Solve one control step at time `t` [s] from the measured state `x0`."""
+        t_start = time.perf_counter()
         model, s = self.model, self.settings
         x0 = model.validate_state(x0, "x0")
         t = float(t)
@@ -562,8 +591,10 @@ class VOMPCController:
                 f"team predictions need {s.horizon + 1} steps, got {team.positions.shape[1]}"
             )
         self._ensure_slots(obstacles, team)
+        t_guess = time.perf_counter()
         Xg, Ug = self._initial_guess(x0, t)
-        build_time = solve_time = 0.0
+        guess_time = time.perf_counter() - t_guess
+        build_time = solve_time = vo_time = assemble_time = 0.0
         attempts: list[tuple[str, str, str]] = []
         solution: QPSolution | None = None
         primary_status = ""
@@ -574,10 +605,12 @@ class VOMPCController:
             t0 = time.perf_counter()
             stage, rows = self._stage(x0, t, Xg, Ug, obstacles, team)
             build_time += time.perf_counter() - t0
+            vo_time += self._vo_time
             sol = self.solver.solve(stage)
             iterations += 1
             attempts.append((sol.backend, sol.solver, sol.status))
             build_time += sol.assemble_time
+            assemble_time += sol.assemble_time
             solve_time += sol.solve_time
             primary_status = sol.status
             if not sol.found:
@@ -585,6 +618,7 @@ class VOMPCController:
                     sol = unit.solve(stage)
                     attempts.append((sol.backend, sol.solver, sol.status))
                     build_time += sol.assemble_time
+                    assemble_time += sol.assemble_time
                     solve_time += sol.solve_time
                     if sol.found:
                         fallback = "backend"
@@ -629,6 +663,14 @@ class VOMPCController:
             iterations=iterations,
             attempts=attempts,
             time=t,
+            timings={
+                "guess": guess_time,
+                "linearise": build_time - assemble_time - vo_time,
+                "vo_rows": vo_time,
+                "assemble": assemble_time,
+                "solve": solve_time,
+                "total": time.perf_counter() - t_start,
+            },
         )
 
     def _emergency_plan(self, x0: np.ndarray, t: float):

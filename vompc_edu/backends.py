@@ -11,8 +11,13 @@ Three backends solve the same QP (`vompc_edu.qp`):
 * `"cvxpy"`: the `CvxpyFormulation`, solved by cvxpy calling the named solver.
 
 Every unit returns a `QPSolution` and never raises for a numerical failure: it reports a
-status. Inputs are checked finite before a solve; the answer is checked finite and
-feasible within `FEASIBILITY_TOL` after it. On the direct backend `"auto"` is DAQP on the
+status. A unit's `time_limit` (and the `budget` a caller passes to `solve`, whichever is
+smaller) bounds the wall time of assembly and solve together: DAQP and OSQP get what
+remains as their own time limit, PIQP (which has none) an iteration limit from its measured
+cost per iteration, and a unit that finishes after its limit reports `"time_limit"` and
+discards the point (docs/robustness.md states what each solver guarantees). Inputs are
+checked finite before a solve; the answer is checked finite and feasible within
+`FEASIBILITY_TOL` after it. On the direct backend `"auto"` is DAQP on the
 condensed form with slack variables added on demand, handing over to PIQP on the sparse
 form when a step needs many slacks; on qpsolvers it is PIQP, on cvxpy Clarabel.
 """
@@ -85,6 +90,15 @@ def _installed(module: str) -> bool:
     return importlib.util.find_spec(module) is not None
 
 
+def _smaller(a: float | None, b: float | None) -> float | None:
+    """The smaller of two optional limits [s] (None: no limit)."""
+    if a is None:
+        return b
+    if b is None:
+        return a
+    return min(a, b)
+
+
 class QPSolver:
     """Base of a solver unit: holds the structure, the assembler and any warm-start state."""
 
@@ -103,6 +117,17 @@ class QPSolver:
             else SparseAssembler(structure)
         )
         self.last_qp: QuadraticProgram | None = None
+        self._deadline: float | None = None
+
+    def remaining(self) -> float | None:
+        """Wall time [s] left of the current solve's limit (negative once past it), or None."""
+        return None if self._deadline is None else self._deadline - time.perf_counter()
+
+    def _start(self, budget: float | None) -> float | None:
+        """Set the deadline of a solve starting now; return its limit [s] (None: none)."""
+        limit = _smaller(self.time_limit, budget)
+        self._deadline = None if limit is None else time.perf_counter() + limit
+        return limit
 
     @classmethod
     def installed(cls) -> bool:
@@ -119,14 +144,24 @@ class QPSolver:
             **kw,
         )
 
-    def solve(self, stage: StageData) -> QPSolution:
-        """Assemble, check, solve, check; a failure is a status, not an exception."""
+    def solve(self, stage: StageData, budget: float | None = None) -> QPSolution:
+        """Assemble, check, solve, check; a failure is a status, not an exception.
+
+        `budget` [s] is the wall time the caller can spare (the rest of a control step's
+        limit); the solve is bounded by the smaller of it and `time_limit`. With nothing
+        left the unit returns `"time_limit"` at once.
+        """
         t0 = time.perf_counter()
+        limit = self._start(budget)
+        if limit is not None and limit <= 0:
+            return self._result("time_limit")
         qp = self.assembler.assemble(stage)
         self.last_qp = qp
         t1 = time.perf_counter()
         if not (qp.is_finite() and np.isfinite(stage.x0.sum())):
             return self._result("non_finite_input", assemble_time=t1 - t0)
+        if self._deadline is not None and t1 >= self._deadline:
+            return self._result("time_limit", assemble_time=t1 - t0)
         try:
             z, status, iterations = self._solve_qp(qp)
         except Exception as exc:  # a solver binding may raise anything
@@ -137,8 +172,8 @@ class QPSolver:
             )
         t2 = time.perf_counter()
         timing = {"assemble_time": t1 - t0, "solve_time": t2 - t1, "iterations": iterations}
-        if self.time_limit is not None and t2 - t1 > self.time_limit and status == "solved":
-            status = "time_limit"
+        if self._deadline is not None and t2 > self._deadline and status == "solved":
+            status = "time_limit"  # late: the caller has moved on to its fallbacks
         if status != "solved":
             return self._result(status, **timing)
         if z is None:
@@ -269,14 +304,23 @@ class DaqpDirect(QPSolver):
         violated = qp.G[:, : st.n_inputs] @ U - qp.h > 1e-9
         return np.unique(self._columns[violated])
 
+    def _options(self) -> dict | None:
+        """DAQP's settings for the next call: what remains of the limit, or None if nothing."""
+        left = self.remaining()
+        if left is None:
+            return {}
+        return {"time_limit": left} if left > 0 else None
+
     def _solve_qp(self, qp):
         st = self.structure
         nU, nS = st.n_inputs, st.n_slack
-        opts = {} if self.time_limit is None else {"time_limit": float(self.time_limit)}
         working = self._working[self._working < nS]
         iterations = 0
         phase_one_done = False
         for _ in range(self.max_rounds):
+            opts = self._options()
+            if opts is None:  # the limit ran out between two working sets
+                return None, "time_limit", iterations
             x, flag, its, lam = self._solve_working(
                 qp, self._row_slack(working), working.size, opts
             )
@@ -296,6 +340,9 @@ class DaqpDirect(QPSolver):
                     return z, "solved", iterations
                 working = np.union1d(working, extra)
             elif flag == -1 and working.size < nS:
+                opts = self._options()
+                if opts is None:
+                    return None, "time_limit", iterations
                 needed = None if phase_one_done else self._violated_by_phase_one(qp, opts)
                 phase_one_done = True
                 if needed is None or np.all(np.isin(needed, working)):
@@ -326,9 +373,13 @@ class OsqpDirect(QPSolver):
         "warm_starting": True,
     }
 
+    no_limit: ClassVar[float] = 1e10
+    """OSQP's own default `time_limit` [s], meaning none."""
+
     def __init__(self, structure: QPStructure, time_limit: float | None = None) -> None:
         super().__init__(structure, time_limit)
         self._solver = None
+        self._limited = False
 
     def _patterns(self, qp: QuadraticProgram) -> None:
         """Permutations from the assembler's CSC data to OSQP's stacked matrices (once)."""
@@ -365,10 +416,14 @@ class OsqpDirect(QPSolver):
         Px = qp.P.data[self._P_perm]
         lo = np.concatenate([qp.b, np.full(qp.h.size, -np.inf), qp.lb[self._box]])
         u = np.concatenate([qp.b, qp.h, qp.ub[self._box]])
+        left = self.remaining()
+        if left is not None and left <= 0:
+            return None, "time_limit", 0
         if self._solver is None:
             opts = dict(self.settings)
-            if self.time_limit is not None:
-                opts["time_limit"] = float(self.time_limit)
+            if left is not None:
+                opts["time_limit"] = left  # OSQP counts its set-up against it too
+            self._limited = left is not None
             A = self._A_template.copy()
             A.data = Ax
             P = self._P_template.copy()
@@ -378,6 +433,12 @@ class OsqpDirect(QPSolver):
             self._solver = solver
         else:
             self._solver.update(Px=Px, q=qp.q, Ax=Ax, l=lo, u=u)
+            if left is not None:
+                self._solver.update_settings(time_limit=max(self.remaining() or 0.0, 1e-9))
+                self._limited = True
+            elif self._limited:
+                self._solver.update_settings(time_limit=self.no_limit)
+                self._limited = False
         res = self._solver.solve(raise_error=False)
         status = str(res.info.status).lower()
         if res.info.status_val == 1:
@@ -394,14 +455,35 @@ class OsqpDirect(QPSolver):
 
 
 class PiqpDirect(QPSolver):
-    """PIQP (proximal interior point) on the sparse form; set up once, then updated."""
+    """PIQP (proximal interior point) on the sparse form; set up once, then updated.
+
+    PIQP has no time limit, so under one the unit caps its iterations: `max_iter` is what
+    remains of the limit divided by the measured wall time of one iteration (at first a
+    quarter of the set-up's, which factorises the KKT matrix once after analysing and
+    scaling it, measured here at about ten iterations). An iteration cannot be
+    interrupted, so a solve may overrun by the spread of its cost; stopped at the cap it
+    reports `"time_limit"`.
+    """
 
     backend, name, form, module = "direct", "piqp", "sparse", "piqp"
     description = "proximal interior point, sparse; workspace updated in place"
+    shortest_iteration: ClassVar[float] = 1e-7
+    """Floor of the per-iteration estimate [s], so a coarse clock cannot make it zero."""
 
     def __init__(self, structure: QPStructure, time_limit: float | None = None) -> None:
         super().__init__(structure, time_limit)
         self._solver = None
+        self._max_iter: int | None = None
+        self.per_iteration: float | None = None
+        """Measured wall time of one interior-point iteration [s] (None before a solve)."""
+
+    def _iteration_cap(self) -> int | None:
+        """`max_iter` for the next solve: PIQP's default, or fewer to meet the limit."""
+        left = self.remaining()
+        if left is None:
+            return self._max_iter
+        per = max(self.per_iteration or 0.0, self.shortest_iteration)
+        return min(self._max_iter, int(left / per))
 
     def _solve_qp(self, qp):
         import piqp
@@ -411,20 +493,37 @@ class PiqpDirect(QPSolver):
         ub = np.where(np.isfinite(qp.ub), qp.ub, 1e30)
         h_l = np.full(qp.h.size, -1e30)
         if self._solver is None:
+            t0 = time.perf_counter()
             solver = piqp.SparseSolver()
             solver.settings.eps_abs = 1e-8
             solver.settings.eps_rel = 1e-9
             solver.settings.verbose = False
             solver.setup(P, qp.q, qp.A, qp.b, qp.G, h_l, qp.h, lb, ub)
             self._solver = solver
+            if self._max_iter is None:
+                self._max_iter = int(solver.settings.max_iter)
+            if self.per_iteration is None:
+                self.per_iteration = (time.perf_counter() - t0) / 4
         else:
             self._solver.update(
                 P=P, c=qp.q, A=qp.A, b=qp.b, G=qp.G, h_l=h_l, h_u=qp.h, x_l=lb, x_u=ub
             )
+        cap = self._iteration_cap()
+        if cap is not None and cap < 1:
+            return None, "time_limit", 0
+        self._solver.settings.max_iter = cap
+        t1 = time.perf_counter()
         status = self._solver.solve()
+        elapsed = time.perf_counter() - t1
         info = self._solver.result.info
+        if info.iter > 0:
+            # follow a slower iteration at once, a faster one slowly (a cap must not overrun)
+            measured = elapsed / int(info.iter)
+            self.per_iteration = max(measured, 0.9 * (self.per_iteration or measured))
         if status == piqp.PIQP_SOLVED:
             return np.array(self._solver.result.x), "solved", int(info.iter)
+        if status == piqp.PIQP_MAX_ITER_REACHED and cap < self._max_iter:
+            return None, "time_limit", int(info.iter)  # stopped by the cap, not by PIQP
         self._solver = None  # a fresh set-up next time
         name = {
             piqp.PIQP_PRIMAL_INFEASIBLE: "infeasible",
@@ -460,8 +559,11 @@ class QpsolversUnit(QPSolver):
 
         problem = qp.to_qpsolvers()
         opts = dict(_QPSOLVERS_OPTIONS.get(self.name, {}))
-        if self.time_limit is not None and self.name in ("osqp", "clarabel", "highs", "scs"):
-            opts["time_limit"] = float(self.time_limit)
+        left = self.remaining()
+        if left is not None and self.name in ("osqp", "clarabel", "highs", "scs"):
+            if left <= 0:
+                return None, "time_limit", None
+            opts["time_limit"] = left
         sol = qpsolvers.solve_problem(problem, solver=self.name, **opts)
         if not sol.found or sol.x is None:
             return None, "no_solution", None
@@ -512,12 +614,20 @@ class CvxpyUnit(QPSolver):
         self.formulation = CvxpyFormulation(structure)
         self.assembler = None
         self.last_qp = None
+        self._deadline = None
 
-    def solve(self, stage: StageData) -> QPSolution:
-        """Assign the Parameters and let cvxpy call the solver."""
+    def solve(self, stage: StageData, budget: float | None = None) -> QPSolution:
+        """Assign the Parameters and let cvxpy call the solver.
+
+        A cvxpy solve cannot be interrupted: the limit is checked before it and after it
+        (a late answer is reported as `"time_limit"`).
+        """
         import cvxpy as cp
 
         t0 = time.perf_counter()
+        limit = self._start(budget)
+        if limit is not None and limit <= 0:
+            return self._result("time_limit")
         try:
             stage.check_finite()
         except ValueError:
@@ -539,7 +649,7 @@ class CvxpyUnit(QPSolver):
             )
         t2 = time.perf_counter()
         timing = {"assemble_time": t1 - t0, "solve_time": t2 - t1}
-        if self.time_limit is not None and t2 - t1 > self.time_limit:
+        if self._deadline is not None and t2 > self._deadline:
             return self._result("time_limit", **timing)
         if problem.status != cp.OPTIMAL:  # OPTIMAL_INACCURATE was seen 5.7e-2 N off
             return self._result(str(problem.status).replace(" ", "_"), **timing)
@@ -573,19 +683,24 @@ class AutoDirect(QPSolver):
         self.sparse = PiqpDirect(structure, time_limit)
         self.assembler = self.dense.assembler
         self.last_qp = None
+        self._deadline = None
 
     @classmethod
     def installed(cls) -> bool:
         """Both DAQP and PIQP are needed."""
         return _installed("daqp") and _installed("piqp")
 
-    def solve(self, stage: StageData) -> QPSolution:
-        """DAQP first; PIQP on the sparse form when DAQP gives up or fails."""
-        first = self.dense.solve(stage)
+    def solve(self, stage: StageData, budget: float | None = None) -> QPSolution:
+        """DAQP first; PIQP on the sparse form when DAQP gives up or fails.
+
+        Both share one limit: PIQP gets what DAQP left of it.
+        """
+        limit = self._start(budget)
+        first = self.dense.solve(stage, limit)
         self.last_qp = self.dense.last_qp
         if first.found:
             return first
-        second = self.sparse.solve(stage)
+        second = self.sparse.solve(stage, self.remaining())
         second.assemble_time += first.assemble_time
         second.solve_time += first.solve_time
         self.last_qp = self.sparse.last_qp

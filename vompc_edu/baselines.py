@@ -19,7 +19,16 @@ import time
 import numpy as np
 
 from vompc_edu.geometry import oca_rows
-from vompc_edu.mpc import HalfPlaneRows, Obstacles, StepResult, TeamPlan, _as_array
+from vompc_edu.mpc import (
+    HalfPlaneRows,
+    Obstacles,
+    StepResult,
+    TeamPlan,
+    _as_array,
+    _check_count,
+    check_controller_arguments,
+    check_step_arguments,
+)
 from vompc_edu.settings import MPCSettings
 
 __all__ = ["ORCAController", "mpc_without_vo_settings"]
@@ -61,13 +70,12 @@ class ORCAController:
         slack_weight: float = 1e4,
         **_unused,
     ) -> None:
+        check_controller_arguments(model, settings, leader, safety_radius)
         self.model = model
         self.settings = settings
         self.leader = leader
         self.offset = _as_array(offset, (2,), "offset")
-        self.index = int(index)
-        if not (math.isfinite(safety_radius) and safety_radius > 0):
-            raise ValueError(f"safety_radius must be positive, got {safety_radius!r}")
+        self.index = _check_count(index, "index", 0)
         self.safety_radius = float(safety_radius)
         self.position_gain = float(position_gain)
         vmax = float(model.max_speed())
@@ -191,9 +199,8 @@ class ORCAController:
         """Choose a velocity by ORCA and the input that tracks it."""
         t0 = time.perf_counter()
         model, s = self.model, self.settings
-        x0 = model.validate_state(x0, "x0")
-        obstacles = Obstacles.none() if obstacles is None else obstacles
-        v_pref = self.preferred_velocity(x0, float(t))
+        x0, t, obstacles = check_step_arguments(model, x0, t, obstacles, team, horizon=0)
+        v_pref = self.preferred_velocity(x0, t)
         rows = self._rows(x0, obstacles, team)
         t1 = time.perf_counter()
         if rows is None:

@@ -131,6 +131,8 @@ def _check_finite_bounded(name: str, arr: FloatArray) -> None:
 
 def _check_positive_scalar(name: str, value: float) -> float:
     """Return ``value`` as a float in ``[MIN_SCALE, MAX_MAGNITUDE]`` or raise naming it."""
+    if isinstance(value, str | bytes):  # float() would parse a string
+        raise ValueError(f"{name} must be a positive scalar, got {value!r}")
     try:
         x = float(value)
     except (TypeError, ValueError) as exc:
@@ -144,11 +146,20 @@ def _check_positive_scalar(name: str, value: float) -> float:
     return x
 
 
+def _as_numbers(name: str, value: ArrayLike) -> FloatArray:
+    if isinstance(value, str | bytes):
+        raise ValueError(f"{name} must be a number or an array of numbers, got {value!r}")
+    try:
+        return np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name} must be a number or an array of numbers, got {value!r}") from exc
+
+
 def _check_radius(radius: ArrayLike) -> FloatArray | float:
     """Return ``radius`` [m] (scalar or array), each entry in ``[MIN_SCALE, MAX_MAGNITUDE]``."""
     if isinstance(radius, float | int) and not isinstance(radius, bool):
         return _check_positive_scalar("radius", radius)
-    r = np.asarray(radius, dtype=np.float64)
+    r = _as_numbers("radius", radius)
     if r.ndim == 0:
         return _check_positive_scalar("radius", float(r))
     if not bool(np.all((r >= MIN_SCALE) & (r <= MAX_MAGNITUDE))):
@@ -167,7 +178,7 @@ def _check_responsibility(responsibility: ArrayLike) -> FloatArray | float:
         if not (0.0 < x <= 1.0):
             raise ValueError(f"responsibility must lie in (0, 1], got {x}")
         return x
-    r = np.asarray(responsibility, dtype=np.float64)
+    r = _as_numbers("responsibility", responsibility)
     if not bool(np.all((r > 0.0) & (r <= 1.0))):
         raise ValueError(f"responsibility must lie in (0, 1], got {r}")
     return float(r) if r.ndim == 0 else r
@@ -179,7 +190,10 @@ def _check_responsibility(responsibility: ArrayLike) -> FloatArray | float:
 
 
 def _readonly_vec(name: str, value: ArrayLike) -> FloatArray:
-    arr = np.array(value, dtype=np.float64, copy=True)
+    try:
+        arr = np.array(value, dtype=np.float64, copy=True)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name} must be a numeric array, got {value!r}") from exc
     if arr.shape != (2,):
         raise ValueError(f"{name} must have shape (2,), got {arr.shape}")
     if not bool(np.all(np.isfinite(arr))):
@@ -624,6 +638,15 @@ def _validate_batch(**arrays: FloatArray) -> None:
             _check_finite_bounded(name, arr)
 
 
+def _check_broadcast(**shapes: tuple[int, ...]) -> None:
+    """Raise naming the arguments when their leading shapes do not broadcast together."""
+    try:
+        np.broadcast_shapes(*shapes.values())
+    except ValueError:
+        shown = ", ".join(f"{name} {shape}" for name, shape in shapes.items())
+        raise ValueError(f"leading shapes must broadcast together, got {shown}") from None
+
+
 def _common_shape(
     comps: list[FloatArray], extras: list[FloatArray | float]
 ) -> tuple[list[FloatArray], list[FloatArray | float], tuple[int, ...]]:
@@ -682,6 +705,7 @@ def escape_vectors(
         radius = _check_radius(radius)
         tau = _check_positive_scalar("tau", tau)
         dt = _check_positive_scalar("dt", dt)
+        _check_broadcast(p_rel=p.shape[:-1], v_rel=v.shape[:-1], radius=np.shape(radius))
     else:
         radius = _as_float_or_array(radius)
     (px, py, vx, vy), (r,), shape = _common_shape(
@@ -897,6 +921,14 @@ def oca_rows(
         responsibility = _check_responsibility(responsibility)
         tau = _check_positive_scalar("tau", tau)
         dt = _check_positive_scalar("dt", dt)
+        _check_broadcast(
+            p_a=pa.shape[:-1],
+            v_a=va.shape[:-1],
+            p_b=pb.shape[:-1],
+            v_b=vb.shape[:-1],
+            radius=np.shape(radius),
+            responsibility=np.shape(responsibility),
+        )
     else:
         radius = _as_float_or_array(radius)
         responsibility = _as_float_or_array(responsibility)

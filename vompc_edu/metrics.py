@@ -11,6 +11,7 @@ r"""Metrics of a closed-loop run, computed from its `SimLog`.
 
 from __future__ import annotations
 
+import json
 import math
 from collections import Counter
 from dataclasses import dataclass, field
@@ -67,7 +68,12 @@ class Metrics:
     """Slack of the first rows only (the velocity applied next) [m/s]."""
     steps_with_first_slack: int
     status_counts: dict[str, int]
+    """Robot-steps by the chosen solver's status (`"solved"`, `"time_limit"`, ...)."""
     fallback_counts: dict[str, int]
+    """Robot-steps by where their input came from (`vompc_edu.mpc.FALLBACK_KINDS`)."""
+    attempt_failures: dict[str, int]
+    """Failed solves by `"solver: status"` over every attempt, fallback solvers included
+    (an error's message is cut to `"error"`)."""
     solve_time_median: float
     """[s] per robot-step (all iterations and attempts)."""
     solve_time_p90: float
@@ -128,6 +134,7 @@ class Metrics:
             "status_counts": dict(self.status_counts),
             "fallback_counts": dict(self.fallback_counts),
             "fallbacks": self.fallbacks,
+            "attempt_failures": dict(self.attempt_failures),
             "solve_time_median": clean(self.solve_time_median),
             "solve_time_p90": clean(self.solve_time_p90),
             "solve_time_max": clean(self.solve_time_max),
@@ -168,6 +175,10 @@ class Metrics:
             ("solver status", st or "-"),
             ("fallbacks", fb or "none"),
             (
+                "failed solves",
+                ", ".join(f"{k} {v}" for k, v in sorted(self.attempt_failures.items())) or "none",
+            ),
+            (
                 "solve time median / p90 [ms]",
                 f"{1e3 * self.solve_time_median:.3f} / {1e3 * self.solve_time_p90:.3f}",
             ),
@@ -194,10 +205,106 @@ def _sampled_obstacles(a: dict[str, np.ndarray], samples: int, per_period: int) 
     return pos[k] + (frac * period)[:, None, None] * vel[k]
 
 
-def compute_metrics(log) -> Metrics:
-    """All metrics of a `SimLog`."""
-    a = log.arrays()
+def _attempt_failures(attempts: np.ndarray | None) -> dict[str, int]:
+    """Failed solves by `"solver: status"` from the log's JSON attempt lists."""
+    counts: Counter = Counter()
+    if attempts is None or not attempts.size:
+        return {}
+    for text in attempts.reshape(-1).tolist():
+        try:
+            items = json.loads(text) if text else []
+        except ValueError:
+            continue
+        for item in items:
+            if not (isinstance(item, list) and len(item) == 3):
+                continue
+            _backend, solver, status = (str(x) for x in item)
+            if status != "solved":
+                counts[f"{solver}: {status.split(':', 1)[0]}"] += 1
+    return dict(sorted(counts.items()))
+
+
+def _check_log(log) -> tuple[dict[str, np.ndarray], dict]:
+    """The log's arrays and metadata, checked for consistent shapes.
+
+    Raises `ValueError` naming the record that disagrees.
+    """
+    if not (
+        callable(getattr(log, "arrays", None)) and isinstance(getattr(log, "meta", None), dict)
+    ):
+        raise ValueError(f"log must be a SimLog, got {type(log).__name__}")
+    try:
+        a = log.arrays()
+    except (ValueError, TypeError, KeyError) as exc:
+        raise ValueError(f"log records are inconsistent: {exc}") from None
     meta = log.meta
+    states, times = a.get("states"), a.get("times")
+    if states is None or states.ndim != 3 or states.shape[0] == 0:
+        raise ValueError("log has no recorded state (states must have shape (K+1, n, nx))")
+    inputs = a.get("inputs")
+    n = states.shape[1]
+    K = inputs.shape[0] if inputs is not None and inputs.ndim >= 1 else 0
+    expect = {
+        "states": (K + 1, n),
+        "times": (K + 1,),
+        "slots": (K + 1, n, 2),
+        "inputs": (K, n),
+        "status": (K, n),
+        "fallback": (K, n),
+        "slack": (K, n),
+        "solve_time": (K, n),
+        "build_time": (K, n),
+    }
+    for key, shape in expect.items():
+        arr = a.get(key)
+        if K == 0 and key not in ("states", "times", "slots"):
+            continue
+        if arr is None or arr.shape[: len(shape)] != shape:
+            got = None if arr is None else arr.shape
+            raise ValueError(
+                f"log {key} must have shape {shape} for {K} steps (the length of inputs) "
+                f"of {n} robots, got {got}"
+            )
+    samples = a.get("sample_positions")
+    if samples is None or samples.ndim != 3 or samples.shape[1:] != (n, 2) or not samples.size:
+        got = None if samples is None else samples.shape
+        raise ValueError(f"log sample_positions must have shape (samples, {n}, 2), got {got}")
+    per_period = meta.get("samples_per_period", 1)
+    sample_times = a.get("sample_times")
+    if sample_times is None or sample_times.shape != (samples.shape[0],):
+        raise ValueError("log sample_times and sample_positions must have the same length")
+    if isinstance(per_period, int) and samples.shape[0] != K * per_period + 1:
+        raise ValueError(
+            f"log sample_positions must hold {K * per_period + 1} samples for {K} steps "
+            f"({per_period} per period), got {samples.shape[0]}"
+        )
+    for key in ("radii", "safety_radii"):
+        if key in meta and np.shape(meta[key]) != (n,):
+            raise ValueError(f"log meta {key} must hold {n} values, got {np.shape(meta[key])}")
+    if "offsets" in meta and np.shape(meta["offsets"]) != (n, 2):
+        raise ValueError(
+            f"log meta offsets must have shape ({n}, 2), got {np.shape(meta['offsets'])}"
+        )
+    neighbours = meta.get("neighbours")
+    if neighbours is not None and (
+        len(neighbours) != n
+        or not all(isinstance(j, int) and 0 <= j < n for nb in neighbours for j in nb)
+    ):
+        raise ValueError(f"log meta neighbours must list indices of the {n} robots")
+    if not np.all(np.isfinite(times)):
+        raise ValueError("log times must be finite")
+    return a, meta
+
+
+def compute_metrics(log) -> Metrics:
+    """All metrics of a `SimLog`.
+
+    Raises
+    ------
+    ValueError
+        When `log` is not a log, holds no state, or its records disagree in shape.
+    """
+    a, meta = _check_log(log)
     states = a["states"]
     n = states.shape[1]
     pos = states[:, :, :2]
@@ -249,6 +356,7 @@ def compute_metrics(log) -> Metrics:
     )
     for kind in ("none", "backend", "shifted_plan", "brake"):
         fallback_counts.setdefault(kind, 0)
+    attempt_failures = _attempt_failures(a.get("attempts"))
     times = a["times"]
     return Metrics(
         controller=str(meta.get("controller", "")),
@@ -283,6 +391,7 @@ def compute_metrics(log) -> Metrics:
         ),
         status_counts=dict(status_counts),
         fallback_counts=dict(fallback_counts),
+        attempt_failures=attempt_failures,
         solve_time_median=float(np.median(solve_time)) if solve_time.size else math.nan,
         solve_time_p90=float(np.percentile(solve_time, 90)) if solve_time.size else math.nan,
         solve_time_max=float(np.max(solve_time)) if solve_time.size else math.nan,

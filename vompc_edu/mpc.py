@@ -22,12 +22,14 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from vompc_edu.backends import QPSolution, QPSolver, available_solvers, make_solver
-from vompc_edu.geometry import HalfPlane, oca_rows
+from vompc_edu.geometry import MAX_MAGNITUDE, MIN_SCALE, HalfPlane, oca_rows
+from vompc_edu.models import RobotModel
 from vompc_edu.qp import OUTPUTS, QPStructure, QuadraticProgram, StageData
 from vompc_edu.settings import MPCSettings
 
@@ -58,7 +60,17 @@ _STEPS: dict[int, np.ndarray] = {}
 
 
 def _as_array(value, shape: tuple[int | None, ...], name: str) -> np.ndarray:
-    arr = np.asarray(value, dtype=float)
+    """`value` as a float array of `shape` (None: any length), finite, within `MAX_MAGNITUDE`.
+
+    The bound is the one `oca_rows` validates: the controller builds its rows without
+    validation, so what it is given must already lie in that range.
+    """
+    if isinstance(value, str | bytes):
+        raise ValueError(f"{name} must be an array of numbers, got {value!r}")
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be an array of numbers, got {value!r}") from None
     if arr.ndim != len(shape) or any(
         s is not None and s != a for s, a in zip(shape, arr.shape, strict=True)
     ):
@@ -66,7 +78,76 @@ def _as_array(value, shape: tuple[int | None, ...], name: str) -> np.ndarray:
         raise ValueError(f"{name} must have shape {want}, got {arr.shape}")
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"{name} must be finite")
+    if arr.size and float(np.max(np.abs(arr))) > MAX_MAGNITUDE:
+        raise ValueError(f"{name} must have magnitude at most {MAX_MAGNITUDE:g}")
     return arr
+
+
+def _check_radii(radii: np.ndarray, name: str) -> None:
+    if radii.size and float(np.min(radii)) < MIN_SCALE:
+        raise ValueError(f"{name} must be at least {MIN_SCALE:g} m (positive)")
+
+
+def check_controller_arguments(model, settings, leader, safety_radius) -> None:
+    """The arguments every controller shares: raise `ValueError` naming a bad one."""
+    if not isinstance(model, RobotModel):
+        raise ValueError(f"model must be a RobotModel (make_model), got {model!r}")
+    if not isinstance(settings, MPCSettings):
+        raise ValueError("settings must be an MPCSettings")
+    if not (
+        callable(getattr(leader, "position", None)) and callable(getattr(leader, "velocity", None))
+    ):
+        raise ValueError(f"leader must be a path with position(t) and velocity(t), got {leader!r}")
+    if (
+        isinstance(safety_radius, bool)
+        or not isinstance(safety_radius, int | float | np.number)
+        or not (math.isfinite(safety_radius) and MIN_SCALE <= safety_radius <= MAX_MAGNITUDE)
+    ):
+        raise ValueError(f"safety_radius must be positive, got {safety_radius!r}")
+
+
+def check_step_arguments(
+    model, x0, t, obstacles, team, horizon: int, neighbours: tuple[int, ...] = ()
+) -> tuple[np.ndarray, float, Obstacles]:
+    """A step's arguments, checked: `(x0, t, obstacles)` (None obstacles: none).
+
+    `x0` and `t` must lie within `MAX_MAGNITUDE`, the range `oca_rows` validates (the
+    controllers build their rows without validation); `team` must hold `horizon + 1`
+    predicted steps and every neighbour.
+    """
+    x0 = model.validate_state(x0, "x0")
+    if x0.ndim != 1:
+        raise ValueError(f"x0 must be one state of shape ({model.nx},), got {x0.shape}")
+    if float(np.max(np.abs(x0))) > MAX_MAGNITUDE:
+        raise ValueError(f"x0 must have magnitude at most {MAX_MAGNITUDE:g}")
+    if isinstance(t, bool) or not isinstance(t, int | float | np.number):
+        raise ValueError(f"t must be a number [s], got {t!r}")
+    t = float(t)
+    if not (math.isfinite(t) and abs(t) <= MAX_MAGNITUDE):
+        raise ValueError(f"t must be finite, within ±{MAX_MAGNITUDE:g} s, got {t!r}")
+    if obstacles is None:
+        obstacles = Obstacles.none()
+    elif not isinstance(obstacles, Obstacles):
+        raise ValueError(f"obstacles must be an Obstacles or None, got {type(obstacles).__name__}")
+    if team is not None:
+        if not isinstance(team, TeamPlan):
+            raise ValueError(f"team must be a TeamPlan or None, got {type(team).__name__}")
+        if team.positions.shape[1] < horizon + 1:
+            raise ValueError(
+                f"team predictions need {horizon + 1} steps, got {team.positions.shape[1]}"
+            )
+        needed = max(neighbours, default=-1) + 1
+        if team.n_robots < needed:
+            raise ValueError(
+                f"team has {team.n_robots} robots, but neighbours {neighbours} need {needed}"
+            )
+    return x0, t, obstacles
+
+
+def _check_count(value, name: str, minimum: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < minimum:
+        raise ValueError(f"{name} must be an integer of at least {minimum}, got {value!r}")
+    return int(value)
 
 
 @dataclass(frozen=True)
@@ -86,8 +167,7 @@ class Obstacles:
         n = p.shape[0]
         v = _as_array(self.velocities, (n, 2), "obstacle velocities")
         r = _as_array(self.radii, (n,), "obstacle radii")
-        if np.any(r <= 0):
-            raise ValueError("obstacle radii must be positive")
+        _check_radii(r, "obstacle radii")
         object.__setattr__(self, "positions", p)
         object.__setattr__(self, "velocities", v)
         object.__setattr__(self, "radii", r)
@@ -122,6 +202,7 @@ class TeamPlan:
         p = _as_array(self.positions, (None, None, 2), "team positions")
         v = _as_array(self.velocities, p.shape, "team velocities")
         r = _as_array(self.radii, (p.shape[0],), "team radii")
+        _check_radii(r, "team radii")
         object.__setattr__(self, "positions", p)
         object.__setattr__(self, "velocities", v)
         object.__setattr__(self, "radii", r)
@@ -251,23 +332,26 @@ class VOMPCController:
         n_obstacles: int = 0,
         n_robots: int = 1,
     ) -> None:
-        if not isinstance(settings, MPCSettings):
-            raise ValueError("settings must be an MPCSettings")
+        check_controller_arguments(model, settings, leader, safety_radius)
         self.model = model
         self.settings = settings
         self.leader = leader
         self.offset = _as_array(offset, (2,), "offset")
-        self.index = int(index)
+        self.index = _check_count(index, "index", 0)
+        if isinstance(neighbours, str | bytes | Mapping) or not isinstance(neighbours, Iterable):
+            raise ValueError(f"neighbours must be robot indices, got {neighbours!r}")
+        neighbours = tuple(neighbours)
+        if not all(isinstance(j, int | np.integer) and not isinstance(j, bool) for j in neighbours):
+            raise ValueError(f"neighbours must be robot indices, got {neighbours!r}")
         self.neighbours = tuple(int(j) for j in neighbours)
         if neighbour_offsets is None:
             neighbour_offsets = np.zeros((len(self.neighbours), 2))
         self.neighbour_offsets = _as_array(
             neighbour_offsets, (len(self.neighbours), 2), "neighbour_offsets"
         )
-        if not (math.isfinite(safety_radius) and safety_radius > 0):
-            raise ValueError(f"safety_radius must be positive, got {safety_radius!r}")
         self.safety_radius = float(safety_radius)
-        self.n_robots = int(n_robots)
+        self.n_robots = _check_count(n_robots, "n_robots", 1)
+        n_obstacles = _check_count(n_obstacles, "n_obstacles", 0)
         if not 0 <= self.index < max(self.n_robots, 1):
             raise ValueError(f"index {index} is outside the team of {n_robots}")
         if any(not 0 <= j < self.n_robots or j == self.index for j in self.neighbours):
@@ -278,6 +362,8 @@ class VOMPCController:
         self._plan_X: np.ndarray | None = None
         self._plan_U: np.ndarray | None = None
         self._plan_time: float | None = None
+        self._plan_shifts: int | None = None
+        """Steps the stored plan has been shifted since a solver made it (None: braking)."""
         self._build(self._slots_needed(n_obstacles))
 
     # ------------------------------------------------------------------ structure
@@ -324,7 +410,7 @@ class VOMPCController:
 
     def reset(self) -> None:
         """Forget the previous plan (the next step starts from a zero-input rollout)."""
-        self._plan_X = self._plan_U = self._plan_time = None
+        self._plan_X = self._plan_U = self._plan_time = self._plan_shifts = None
 
     @property
     def plan(self) -> tuple[np.ndarray, np.ndarray] | None:
@@ -353,7 +439,10 @@ class VOMPCController:
                 X[0] = x0
                 return X, self._plan_U.copy()
         U = np.zeros((N, self.model.nu))
-        X = self.model.rollout(x0, U, dt, self.substeps)[:N]
+        try:
+            X = self.model.rollout(x0, U, dt, self.substeps)[:N]
+        except ValueError as exc:  # RK4 diverges from a state far beyond the top speed
+            raise ValueError(f"x0 cannot be integrated at dt = {dt:g} s: {exc}") from None
         return X, U
 
     def _buffers(self) -> dict[str, np.ndarray]:
@@ -515,7 +604,9 @@ class VOMPCController:
             if name not in direct:
                 continue
             if name not in self._fallbacks:
-                self._fallbacks[name] = make_solver("direct", name, self.structure)
+                self._fallbacks[name] = make_solver(
+                    "direct", name, self.structure, self.settings.time_limit
+                )
             units.append(self._fallbacks[name])
         return units
 
@@ -523,11 +614,15 @@ class VOMPCController:
         self, x0, t: float, obstacles: Obstacles | None = None, team: TeamPlan | None = None
     ) -> StageData:
         """The step's `StageData` (linearisation, references, OCA rows) without solving."""
-        x0 = self.model.validate_state(x0, "x0")
-        obstacles = Obstacles.none() if obstacles is None else obstacles
+        x0, t, obstacles = self._check_step(x0, t, obstacles, team)
         self._ensure_slots(obstacles, team)
-        Xg, Ug = self._initial_guess(x0, float(t))
-        return self._stage(x0, float(t), Xg, Ug, obstacles, team)[0].copy()
+        Xg, Ug = self._initial_guess(x0, t)
+        return self._stage(x0, t, Xg, Ug, obstacles, team)[0].copy()
+
+    def _check_step(self, x0, t, obstacles, team) -> tuple[np.ndarray, float, Obstacles]:
+        return check_step_arguments(
+            self.model, x0, t, obstacles, team, self.settings.horizon, self.neighbours
+        )
 
     def build_qp(
         self,
@@ -550,17 +645,20 @@ class VOMPCController:
     def make_step(
         self, x0, t: float, obstacles: Obstacles | None = None, team: TeamPlan | None = None
     ) -> StepResult:
-        """Solve one control step at time `t` [s] from the measured state `x0`."""
-        model, s = self.model, self.settings
-        x0 = model.validate_state(x0, "x0")
-        t = float(t)
-        if not math.isfinite(t):
-            raise ValueError("t must be finite")
-        obstacles = Obstacles.none() if obstacles is None else obstacles
-        if team is not None and team.positions.shape[1] < s.horizon + 1:
-            raise ValueError(
-                f"team predictions need {s.horizon + 1} steps, got {team.positions.shape[1]}"
-            )
+        """Solve one control step at time `t` [s] from the measured state `x0`.
+
+        With `settings.time_limit` set, every QP solve of the step (each iteration, the
+        chosen solver and each fallback solver) shares that one budget, counted from the
+        call: a solver gets what the earlier ones left, and once it is spent the chain
+        goes straight to the shifted plan or braking (whose cost is a rollout).
+        """
+        s = self.settings
+        deadline = None if s.time_limit is None else time.perf_counter() + s.time_limit
+
+        def budget() -> dict[str, float]:
+            return {} if deadline is None else {"budget": deadline - time.perf_counter()}
+
+        x0, t, obstacles = self._check_step(x0, t, obstacles, team)
         self._ensure_slots(obstacles, team)
         Xg, Ug = self._initial_guess(x0, t)
         build_time = solve_time = 0.0
@@ -570,11 +668,13 @@ class VOMPCController:
         fallback = "none"
         iterations = 0
         rows = None
-        for _ in range(s.max_iterations):
+        for iteration in range(s.max_iterations):
+            if iteration and deadline is not None and time.perf_counter() >= deadline:
+                break  # no time for another linearisation: keep the last iteration's plan
             t0 = time.perf_counter()
             stage, rows = self._stage(x0, t, Xg, Ug, obstacles, team)
             build_time += time.perf_counter() - t0
-            sol = self.solver.solve(stage)
+            sol = self.solver.solve(stage, **budget())
             iterations += 1
             attempts.append((sol.backend, sol.solver, sol.status))
             build_time += sol.assemble_time
@@ -582,7 +682,7 @@ class VOMPCController:
             primary_status = sol.status
             if not sol.found:
                 for unit in self._fallback_units():
-                    sol = unit.solve(stage)
+                    sol = unit.solve(stage, **budget())
                     attempts.append((sol.backend, sol.solver, sol.status))
                     build_time += sol.assemble_time
                     solve_time += sol.solve_time
@@ -598,6 +698,7 @@ class VOMPCController:
             if change < s.iteration_tol:
                 break
         if solution is not None:
+            self._plan_shifts = 0
             X, U = solution.X, solution.U
             slack = solution.s if solution.s is not None else np.zeros(self.structure.n_slack)
             if self.structure.slack_per_row and slack.size:
@@ -632,19 +733,39 @@ class VOMPCController:
         )
 
     def _emergency_plan(self, x0: np.ndarray, t: float):
-        """The previous plan shifted by one step if there is one for `t`, else braking."""
+        """The previous plan shifted by one step, while it has unused solved inputs; else brake.
+
+        A solved plan has `N` inputs, so it can stand in for `N - 1` failed steps in a row;
+        after that (or with no plan for `t`, or after braking) the robot brakes from its
+        current state: braking is re-evaluated every step, never replayed open loop (a
+        replayed braking force would drive the robot backwards once it has stopped).
+        """
         s, model = self.settings, self.model
-        if self._plan_X is not None and self._plan_time is not None:
+        if (
+            self._plan_X is not None
+            and self._plan_time is not None
+            and self._plan_shifts is not None
+        ):
             lag = t - self._plan_time
             if abs(lag - s.dt) < 1e-9 * max(1.0, abs(t)) + 1e-12 or abs(lag) < 1e-12:
                 shift = 1 if abs(lag) > 1e-12 else 0
-                U = np.concatenate([self._plan_U[shift:], self._plan_U[-1:].repeat(shift, 0)])
-                X = model.rollout(x0, U, s.dt, self.substeps)
-                if np.all(np.isfinite(X)) and np.all(np.isfinite(U)):
-                    return X, U, "shifted_plan"
-        u = model.brake_input(x0)
-        U = np.tile(u, (s.horizon, 1))
-        X = model.rollout(x0, U, s.dt, self.substeps)
+                if self._plan_shifts + shift <= s.horizon - 1:
+                    U = np.concatenate([self._plan_U[shift:], self._plan_U[-1:].repeat(shift, 0)])
+                    try:
+                        X = model.rollout(x0, U, s.dt, self.substeps)
+                    except ValueError:  # diverged: brake instead
+                        X = None
+                    if X is not None and np.all(np.isfinite(X)) and np.all(np.isfinite(U)):
+                        self._plan_shifts += shift
+                        return X, U, "shifted_plan"
+        # closed-loop braking over the horizon: the prediction the robot broadcasts
+        X = np.empty((s.horizon + 1, model.nx))
+        U = np.empty((s.horizon, model.nu))
+        X[0] = x0
+        for k in range(s.horizon):
+            U[k] = model.brake_input(X[k])
+            X[k + 1] = model.step(X[k], U[k], s.dt, self.substeps)
+        self._plan_shifts = None
         return X, U, "brake"
 
     def _halfplane_rows(self, rows, X: np.ndarray) -> HalfPlaneRows:

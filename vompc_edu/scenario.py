@@ -39,7 +39,7 @@ import numpy as np
 import tomli_w
 
 from .formation import LEADER_KINDS, Formation, LeaderPath, _ValueEqual, make_leader
-from .settings import CostWeights, MPCSettings
+from .settings import MAX_HALFPLANE_SLOTS, MAX_HORIZON, MAX_ITERATIONS, CostWeights, MPCSettings
 
 __all__ = [
     "MAX_COORDINATE",
@@ -49,6 +49,7 @@ __all__ = [
     "MAX_OBSTACLES",
     "MAX_ROBOTS",
     "MAX_SPEED",
+    "MIN_LENGTH",
     "ModelSpec",
     "ObstacleSpec",
     "RobotSpec",
@@ -63,18 +64,16 @@ __all__ = [
 
 MAX_COORDINATE = 1e6
 """Largest accepted magnitude of a position, offset, radius or other length [m]."""
+MIN_LENGTH = 1e-12
+"""Smallest accepted radius, circle radius or wavelength [m]: the smallest radius the
+velocity-obstacle geometry accepts (`vompc_edu.geometry.MIN_SCALE`), far from the underflow
+of its square and the overflow of the rates it divides."""
 MAX_SPEED = 1e3
 """Largest accepted speed of a robot, obstacle or leader component [m/s]."""
 MAX_ANGLE = 1e6
 """Largest accepted magnitude of an angle [rad]."""
 MAX_DURATION = 1e5
 """Largest accepted duration, control period, VO horizon or time limit [s]."""
-MAX_HORIZON = 1000
-"""Largest accepted number of prediction steps."""
-MAX_ITERATIONS = 1000
-"""Largest accepted `max_iterations` and `substeps`."""
-MAX_HALFPLANE_SLOTS = 10_000
-"""Largest accepted `halfplane_slots`."""
 MAX_WEIGHT = 1e12
 """Largest accepted cost weight."""
 MAX_ROBOTS = 1000
@@ -236,6 +235,13 @@ def _check_number(
     return number
 
 
+def _check_min_length(value: float, name: str) -> float:
+    """Radii and the lengths a leader path divides by: at least `MIN_LENGTH`."""
+    if value < MIN_LENGTH:
+        raise ValueError(f"{name} must be at least {MIN_LENGTH:g} m, got {value!r}")
+    return value
+
+
 def _check_vector(value: Any, name: str, *, limit: float, unit: str) -> np.ndarray:
     if isinstance(value, (str, bytes)) or not isinstance(value, (Sequence, np.ndarray)):
         raise ValueError(f"{name} must be a pair of numbers, got {_describe(value)}")
@@ -315,6 +321,7 @@ class RobotSpec(_ValueEqual):
         safety = _check_number(
             self.safety_radius, "safety_radius", limit=MAX_COORDINATE, unit="m", positive=True
         )
+        _check_min_length(radius, "radius")
         if safety < radius:
             raise ValueError(
                 f"safety_radius must be at least radius ({radius!r} m), got {safety!r}"
@@ -372,10 +379,8 @@ class ObstacleSpec(_ValueEqual):
         set_("name", _check_name(self.name, "name"))
         set_("position", _check_vector(self.position, "position", limit=MAX_COORDINATE, unit="m"))
         set_("velocity", _check_vector(self.velocity, "velocity", limit=MAX_SPEED, unit="m/s"))
-        set_(
-            "radius",
-            _check_number(self.radius, "radius", limit=MAX_COORDINATE, unit="m", positive=True),
-        )
+        radius = _check_number(self.radius, "radius", limit=MAX_COORDINATE, unit="m", positive=True)
+        set_("radius", _check_min_length(radius, "radius"))
 
     def position_at(self, t: Any) -> np.ndarray:
         """Position $p(t)$ [m] at times `t` [s]: shape ``t.shape + (2,)``."""
@@ -613,6 +618,14 @@ class Scenario(_ValueEqual):
                 fail(f"leader.{name}", f"must lie within ±{limit:.0e} {unit}")
             if name == "points" and array.shape[0] > MAX_WAYPOINTS:
                 fail("leader.points", f"must hold at most {MAX_WAYPOINTS} waypoints")
+            if name in ("radius", "wavelength") and float(array.min()) < MIN_LENGTH:
+                fail(f"leader.{name}", f"must be at least {MIN_LENGTH:g} m, got {value!r}")
+        times = np.array([0.0, self.duration])
+        with np.errstate(all="ignore"):
+            position = np.asarray(self.leader.position(times), dtype=float)
+            velocity = np.asarray(self.leader.velocity(times), dtype=float)
+        if not (np.all(np.isfinite(position)) and np.all(np.isfinite(velocity))):
+            fail("leader", "the path's position or velocity is not finite within the duration")
 
     # -- derived views ----------------------------------------------------------------------
 
@@ -1070,9 +1083,37 @@ def _check_model(scenario: Scenario) -> None:
         raise ScenarioError(scenario.source, "model.name", _error_text(exc)) from None
     for k, robot in enumerate(scenario.robots):
         try:
-            model.make_state(robot.position, robot.velocity, robot.heading)
+            state = model.make_state(robot.position, robot.velocity, robot.heading)
         except Exception as exc:
             raise ScenarioError(scenario.source, f"robots[{k}]", _error_text(exc)) from None
+        _check_integrable(scenario, model, state, k)
+
+
+def _check_integrable(scenario: Scenario, model: Any, state: Any, k: int) -> None:
+    """The controller's first guess, a zero-input rollout over the horizon, must stay finite.
+
+    RK4 at the control period is only conditionally stable: an initial speed far above the
+    model's top speed (an ASR at 26 m/s, its top speed 0.47 m/s, with its quadratic drag)
+    makes it diverge, and the run could not take a single step.
+    """
+    rollout = getattr(model, "rollout", None)
+    nu = getattr(model, "nu", None)
+    if rollout is None or not isinstance(nu, int):
+        return
+    mpc = scenario.mpc
+    try:
+        rollout(state, np.zeros((mpc.horizon, nu)), mpc.dt, mpc.substeps or None)
+    except ValueError as exc:
+        robot = scenario.robots[k]
+        speed = float(np.hypot(*robot.velocity))
+        top = getattr(model, "max_speed", None)
+        limit = f" (the model's top speed is {top():.3g} m/s)" if callable(top) else ""
+        raise ScenarioError(
+            scenario.source,
+            f"robots[{k}].velocity",
+            f"the {scenario.model.name} model cannot be integrated from this state at "
+            f"dt = {mpc.dt:g} s, speed {speed:.3g} m/s{limit}: {_error_text(exc)}",
+        ) from None
 
 
 def _scenario_from_dict(data: Any, source: str) -> Scenario:

@@ -20,12 +20,22 @@ rows of eq. (13).
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any
+
+from vompc_edu.geometry import MAX_MAGNITUDE, MIN_SCALE
 
 __all__ = ["BACKEND_NAMES", "CostWeights", "MPCSettings"]
 
 BACKEND_NAMES = ("direct", "qpsolvers", "cvxpy")
+_SOLVER_NAME = re.compile(r"[a-z][a-z0-9_]*")
+MAX_HORIZON = 1000
+"""Largest accepted number of prediction steps."""
+MAX_ITERATIONS = 1000
+"""Largest accepted `max_iterations` and `substeps`."""
+MAX_HALFPLANE_SLOTS = 10_000
+"""Largest accepted `halfplane_slots`."""
 
 
 def _check_positive(name: str, value: float, *, allow_zero: bool = False) -> None:
@@ -118,7 +128,12 @@ class MPCSettings:
     fallback_solvers: tuple[str, ...] = ("piqp", "osqp")
     """Tried in order, on the `direct` backend, when the chosen solver fails."""
     time_limit: float | None = None
-    """Wall-time limit of one QP solve [s]; `None` for none."""
+    """Wall-time budget [s] of one control step's QP solves; `None` for none. The chosen
+    solver, each fallback solver and each iteration of `max_iterations` get what the
+    earlier ones left; a solver that runs out reports `"time_limit"`, and with the budget
+    spent the step takes the shifted previous plan (or brakes). DAQP and OSQP stop
+    themselves at the limit, PIQP caps its iterations by their measured cost, cvxpy is
+    checked before and after (docs/robustness.md)."""
     slack_per_row: bool = True
     """One slack per OCA row (the default). `False` shares one slack per obstacle or robot over
     the horizon: a much smaller dense QP, but once an early row must be violated every later
@@ -127,16 +142,31 @@ class MPCSettings:
     """OCA rows per horizon step kept in the compiled problem; 0 sizes them to the scene."""
 
     def __post_init__(self) -> None:
-        for name in ("horizon", "max_iterations"):
+        for name, low, high in (
+            ("horizon", 1, MAX_HORIZON),
+            ("max_iterations", 1, MAX_ITERATIONS),
+            ("substeps", 0, MAX_ITERATIONS),
+            ("halfplane_slots", 0, MAX_HALFPLANE_SLOTS),
+        ):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"{name} must be a positive integer, got {value!r}")
-        for name in ("substeps", "halfplane_slots"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
-                raise ValueError(f"{name} must be a non-negative integer, got {value!r}")
+            if isinstance(value, bool) or not isinstance(value, int) or value < low:
+                kind = "positive" if low else "non-negative"
+                raise ValueError(f"{name} must be a {kind} integer, got {value!r}")
+            if value > high:
+                raise ValueError(f"{name} must be at most {high}, got {value!r}")
+        for name in ("avoid_obstacles", "avoid_robots", "slack_per_row"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name} must be true or false, got {getattr(self, name)!r}")
         _check_positive("dt", self.dt)
         _check_positive("tau", self.tau)
+        for name in ("dt", "tau"):
+            # the OCA rows are built without validation (`oca_rows(validate=False)`), so the
+            # periods must lie in the range its validation accepts
+            value = getattr(self, name)
+            if not MIN_SCALE <= value <= MAX_MAGNITUDE:
+                raise ValueError(
+                    f"{name} must lie in [{MIN_SCALE:g}, {MAX_MAGNITUDE:g}] s, got {value!r}"
+                )
         _check_positive("iteration_tol", self.iteration_tol)
         _check_positive("passing_angle", self.passing_angle, allow_zero=True)
         if self.passing_angle >= 0.5:
@@ -150,21 +180,37 @@ class MPCSettings:
             _check_positive("time_limit", self.time_limit)
         if not isinstance(self.weights, CostWeights):
             raise ValueError(f"weights must be CostWeights, got {type(self.weights).__name__}")
-        if not isinstance(self.solver, str) or self.solver != self.solver.lower():
-            raise ValueError(f"solver must be a lower-case name, got {self.solver!r}")
+        if not isinstance(self.solver, str) or not _SOLVER_NAME.fullmatch(self.solver):
+            raise ValueError(
+                f"solver must be a lower-case name (letters, digits, '_'), got {self.solver!r}"
+            )
         if self.backend not in BACKEND_NAMES:
             known = ", ".join(BACKEND_NAMES)
             raise ValueError(f"backend must be one of {known}, got {self.backend!r}")
-        if isinstance(self.fallback_solvers, str) or not all(
-            isinstance(s, str) for s in self.fallback_solvers
+        if isinstance(self.fallback_solvers, str) or not isinstance(
+            self.fallback_solvers, (tuple, list)
         ):
-            raise ValueError("fallback_solvers must be a sequence of solver names")
+            got = self.fallback_solvers
+            raise ValueError(f"fallback_solvers must be a sequence of solver names, got {got!r}")
+        for name in self.fallback_solvers:
+            if not isinstance(name, str) or not _SOLVER_NAME.fullmatch(name):
+                raise ValueError(
+                    f"fallback_solvers must hold lower-case solver names, got {name!r}"
+                )
         object.__setattr__(self, "fallback_solvers", tuple(self.fallback_solvers))
 
     def with_changes(self, **changes: Any) -> MPCSettings:
         """Return a copy with fields replaced; `weights` may be given as a mapping."""
+        known = {f.name for f in fields(self)}
+        for name in changes:
+            if name not in known:
+                raise ValueError(f"{name}: unknown setting (known: {', '.join(sorted(known))})")
         weights = changes.get("weights")
         if isinstance(weights, dict):
+            names = {f.name for f in fields(CostWeights)}
+            for name in weights:
+                if name not in names:
+                    raise ValueError(f"weights.{name}: unknown weight")
             changes["weights"] = replace(self.weights, **weights)
         return replace(self, **changes)
 

@@ -20,6 +20,7 @@ import numpy as np
 
 from vompc_edu.baselines import ORCAController, mpc_without_vo_settings
 from vompc_edu.mpc import Obstacles, StepResult, TeamPlan, VOMPCController
+from vompc_edu.scenario import Scenario
 from vompc_edu.settings import MPCSettings
 
 __all__ = ["CONTROLLER_KINDS", "SimLog", "Simulation", "run_scenario"]
@@ -59,7 +60,8 @@ class SimLog:
     `obstacle_positions (K+1, n_obs, 2)` [m] (NaN rows for obstacles absent at that step),
     `obstacle_velocities`, `obstacle_radii (K+1, n_obs)`; `predictions (K, n, N+1, nx)`;
     `halfplane_normals (K, n, N, M, 2)`, `halfplane_offsets (K, n, N, M)`;
-    `status`, `fallback`, `solver (K, n)` strings; `solve_time`, `build_time`, `slack` (per
+    `status`, `fallback`, `solver (K, n)` strings; `attempts (K, n)` every solve tried, in
+    order, as JSON `[[backend, solver, status], ...]`; `solve_time`, `build_time`, `slack` (per
     robot, summed over sources of the largest row slack), `slack_first` (first rows only),
     `objective (K, n)`; `iterations (K, n)`; `sample_times (K*S+1,)`,
     `sample_positions (K*S+1, n, 2)` [m] positions at finer times for distance metrics.
@@ -76,6 +78,7 @@ class SimLog:
         "status",
         "fallback",
         "solver",
+        "attempts",
         "solve_time",
         "build_time",
         "slack",
@@ -125,6 +128,7 @@ class SimLog:
         r["status"].append([res.status for res in results])
         r["fallback"].append([res.fallback for res in results])
         r["solver"].append([res.solver for res in results])
+        r["attempts"].append([json.dumps([list(a) for a in res.attempts]) for res in results])
         r["solve_time"].append([res.solve_time for res in results])
         r["build_time"].append([res.build_time for res in results])
         r["slack"].append([res.slack_total for res in results])
@@ -165,7 +169,7 @@ class SimLog:
             out[key] = _pad(r[key])
         for key in ("predictions", "halfplane_normals", "halfplane_offsets"):
             out[key] = _pad(r[key])
-        for key in ("status", "fallback", "solver"):
+        for key in ("status", "fallback", "solver", "attempts"):
             out[key] = np.asarray(r[key], dtype=str)
         self._cache = out
         return out
@@ -183,6 +187,8 @@ class SimLog:
             meta = json.loads(str(data["meta_json"]))
             log = cls(meta=meta)
             arrays = {k: data[k] for k in data.files if k != "meta_json"}
+        if "attempts" not in arrays and "status" in arrays:  # a log saved before attempts were
+            arrays["attempts"] = np.full(arrays["status"].shape, "[]")
         log._cache = arrays
         for key in (*cls.KEYS_STEP, *cls.KEYS_STATE, "sample_times", "sample_positions"):
             arr = arrays[key]
@@ -224,11 +230,21 @@ class Simulation:
         settings: MPCSettings | None = None,
         integration_substeps: int = 2,
     ) -> None:
+        if not isinstance(scenario, Scenario):
+            raise ValueError(
+                f"scenario must be a Scenario (see load_scenario), got {type(scenario).__name__}"
+            )
         if controller not in CONTROLLER_KINDS:
             known = ", ".join(CONTROLLER_KINDS)
             raise ValueError(f"controller must be one of {known}, got {controller!r}")
-        if int(integration_substeps) < 1:
-            raise ValueError("integration_substeps must be a positive integer")
+        if (
+            isinstance(integration_substeps, bool)
+            or not isinstance(integration_substeps, int | np.integer)
+            or not 1 <= integration_substeps <= 1000
+        ):
+            raise ValueError(
+                f"integration_substeps must be an integer in 1..1000, got {integration_substeps!r}"
+            )
         self.scenario = scenario
         self.kind = controller
         self.model = scenario.build_model()
@@ -408,6 +424,12 @@ class Simulation:
         """Solve (unless `results` for the current time are given), apply, integrate."""
         if results is None:
             results = self.solve()
+        elif (
+            isinstance(results, str | bytes)
+            or len(results) != self.n_robots
+            or not all(isinstance(r, StepResult) for r in results)
+        ):
+            raise ValueError(f"results must hold one StepResult per robot ({self.n_robots})")
         self.results = results
         inputs = np.stack([r.input for r in results])
         self.log.append_step(results)
@@ -436,10 +458,19 @@ class Simulation:
 
     def run(self, duration: float | None = None, progress: bool = False) -> SimLog:
         """Run for `duration` [s] (the scenario's by default) and return the log."""
-        duration = self.scenario.duration if duration is None else float(duration)
+        if duration is None:
+            duration = self.scenario.duration
+        if isinstance(duration, bool) or not isinstance(duration, int | float | np.number):
+            raise ValueError(f"duration must be a number [s], got {duration!r}")
+        duration = float(duration)
         if not (math.isfinite(duration) and duration > 0):
-            raise ValueError(f"duration must be positive, got {duration!r}")
+            raise ValueError(f"duration must be positive and finite, got {duration!r}")
         n_steps = round(duration / self.dt)
+        if n_steps < 1:  # nothing would run, and the caller would read an empty log
+            raise ValueError(
+                f"duration must be at least half a control period ({self.dt / 2:g} s), "
+                f"got {duration!r}"
+            )
         iterator = range(n_steps)
         if progress:
             from tqdm import tqdm

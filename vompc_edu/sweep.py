@@ -53,7 +53,13 @@ from typing import Any
 
 import numpy as np
 
-from vompc_edu.scenario import Scenario, ScenarioError, load_scenario, scenario_from_dict
+from vompc_edu.scenario import (
+    MAX_FILE_BYTES,
+    Scenario,
+    ScenarioError,
+    load_scenario,
+    scenario_from_dict,
+)
 from vompc_edu.settings import CostWeights, MPCSettings
 
 __all__ = [
@@ -646,19 +652,40 @@ def content_hash(task: Mapping[str, Any]) -> str:
     return hashlib.sha256(_canonical(description).encode()).hexdigest()
 
 
-def _read_spec_text(path: Path, source: str) -> str:
+def _read_spec_text(path: Path, source: str) -> bytes:
     try:
-        raw = path.read_bytes()
+        with path.open("rb") as handle:
+            raw = handle.read(MAX_FILE_BYTES + 1)
     except FileNotFoundError:
         raise SweepSpecError(source, None, "no such file") from None
     except IsADirectoryError:
         raise SweepSpecError(source, None, "is a directory, not a study file") from None
     except OSError as exc:
         raise SweepSpecError(source, None, f"cannot read ({exc.strerror or exc})") from None
-    try:
-        return raw.decode("utf-8-sig")
-    except UnicodeDecodeError:
-        raise SweepSpecError(source, None, "not UTF-8 text") from None
+    return raw
+
+
+def _decode_spec_text(text: Any, source: str) -> str:
+    """The study's text from `str` or UTF-8 `bytes`, within `MAX_FILE_BYTES`."""
+    if isinstance(text, (bytes, bytearray, memoryview)):
+        raw = bytes(text)
+        if len(raw) > MAX_FILE_BYTES:
+            raise SweepSpecError(source, None, f"file too large (more than {MAX_FILE_BYTES} bytes)")
+        try:
+            return raw.decode("utf-8-sig")
+        except UnicodeDecodeError as exc:
+            raise SweepSpecError(
+                source, None, f"not UTF-8 text (byte 0x{raw[exc.start]:02x} at offset {exc.start})"
+            ) from None
+    if isinstance(text, str):
+        if len(text) > MAX_FILE_BYTES:
+            raise SweepSpecError(
+                source, None, f"text too large (more than {MAX_FILE_BYTES} characters)"
+            )
+        return text
+    raise SweepSpecError(
+        source, None, f"expected TOML text (str or bytes), got {type(text).__name__}"
+    )
 
 
 def _study_dir() -> Any:
@@ -714,13 +741,15 @@ def load_spec(name_or_path: str | os.PathLike[str]) -> SweepSpec:
     return spec_from_toml(text, source, directory=path.parent)
 
 
-def spec_from_toml(text: str, source: str = "<spec>", directory: Path | None = None) -> SweepSpec:
+def spec_from_toml(
+    text: str | bytes, source: str = "<spec>", directory: Path | None = None
+) -> SweepSpec:
     """Parse and validate a study's TOML text.
 
     Parameters
     ----------
     text
-        The study file's content.
+        The study file's content (str, or bytes that must be UTF-8).
     source
         File name shown in error messages.
     directory
@@ -729,18 +758,31 @@ def spec_from_toml(text: str, source: str = "<spec>", directory: Path | None = N
     Raises
     ------
     SweepSpecError
-        For invalid TOML or any invalid field: one line ``"source: field: reason"``.
+        For text that is not UTF-8, invalid TOML or any invalid field: one line
+        ``"source: field: reason"``.
     """
+    source = _one_line(source) or "<spec>"
+    text = _decode_spec_text(text, source)
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise SweepSpecError(source, None, f"invalid TOML: {_one_line(exc)}") from None
+    except RecursionError:
+        raise SweepSpecError(source, None, "invalid TOML: nested too deeply") from None
+    except ValueError as exc:  # e.g. an integer literal beyond Python's digit limit
+        raise SweepSpecError(source, None, f"invalid TOML: {_one_line(exc)}") from None
     try:
         return _spec_from_dict(data, source, text, directory)
+    except SweepSpecError:
+        raise
     except ScenarioError as exc:
-        if isinstance(exc, SweepSpecError):
-            raise
         raise SweepSpecError(exc.source or source, exc.field, exc.reason) from None
+    except RecursionError:
+        raise SweepSpecError(source, None, "input is nested too deeply") from None
+    except Exception as exc:  # a safety net: a malformed study must never surface as a traceback
+        raise SweepSpecError(
+            source, None, f"internal error while validating ({type(exc).__name__}: {exc})"
+        ) from exc
 
 
 def _spec_from_dict(data: dict, source: str, text: str, directory: Path | None) -> SweepSpec:

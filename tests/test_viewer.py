@@ -404,11 +404,11 @@ def test_gizmo_drag_moves_the_obstacle_and_the_browser_keeps_the_gizmo_while_hel
         handle.position = pos
         app._on_gizmo(0, SimpleNamespace(phase=phase, target=handle))
         app.tick()
-        assert 0 in app.scene._dragging
+        assert 0 in app.scene.dragging
     np.testing.assert_allclose(app.sim.obstacles.positions[0], [2.5, 1.2])
     app._on_gizmo(0, SimpleNamespace(phase="end", target=handle))
     app.tick()
-    assert 0 not in app.scene._dragging
+    assert 0 not in app.scene.dragging
     np.testing.assert_allclose(handle.position[:2], [2.5, 1.2])
 
 
@@ -597,3 +597,142 @@ def test_run_viewer_serves_and_returns_zero_and_warns_when_exposed(capsys):
     captured = capsys.readouterr()
     assert "WARNING" in captured.err
     assert "http://127.0.0.2:" in captured.out
+
+
+# ------------------------------------------------------------------------- time limit
+
+
+def _hold_solver(app, robot: int = 0):
+    """Make robot `robot`'s QP unit wait for the returned gate (set it to let it finish)."""
+    gate = threading.Event()
+    entered = threading.Event()
+    unit = app.sim.controllers[robot].solver
+    original = unit.solve
+
+    def held(stage):
+        entered.set()
+        assert gate.wait(30.0), "the test never released the solver"
+        return original(stage)
+
+    unit.solve = held
+    return gate, entered
+
+
+def test_time_limit_is_a_setting_shown_and_exported(app):
+    g = app.gui
+    g.time_limit.value = 0.25
+    app.tick()
+    assert app.message == ""
+    assert app.sim.settings.time_limit == 0.25
+    assert all(c.solver.time_limit == 0.25 for c in app.sim.controllers)
+    exported = scenario_from_toml(app.export_scenario_toml(), "exported.toml")
+    assert exported.mpc.time_limit == 0.25
+    g.time_limit.value = 0.0  # 0 means none
+    app.tick()
+    assert app.sim.settings.time_limit is None
+    assert g.time_limit.value == 0.0
+
+
+def test_a_late_solve_returns_the_tick_at_the_limit_and_applies_the_result_later(app):
+    import time
+
+    g = app.gui
+    limit = 0.05
+    g.time_limit.value = limit
+    app.tick()
+    gate, entered = _hold_solver(app)
+    i = app.options.selected
+    drawn_before = app.scene.last_drawn[f"/horizons/{i}"].copy()
+    target = app.sim.obstacles.positions[0] + np.array([0.7, -0.4])
+    app.move_obstacle(0, target)
+    t0 = time.perf_counter()
+    app.tick()
+    elapsed = time.perf_counter() - t0
+    try:
+        assert entered.is_set() and not gate.is_set()  # returned while the solver still runs
+        assert elapsed < limit + 1.0  # the wait is bounded by the limit (+ drawing, generous)
+        assert app.late
+        assert "solving… (late)" in g.readout.content
+        assert "solving… (late)" in g.status.content
+        # the last result stays drawn
+        np.testing.assert_array_equal(app.scene.last_drawn[f"/horizons/{i}"], drawn_before)
+        # an edit of the simulation waits; a view change applies at once
+        positions = app.sim.obstacles.positions.copy()
+        app.move_obstacle(1, positions[1] + 0.3)
+        g.show_vo.value = False
+        t0 = time.perf_counter()
+        app.tick()
+        assert time.perf_counter() - t0 < limit + 1.0
+        assert not app.options.show_vo
+        np.testing.assert_array_equal(app.sim.obstacles.positions, positions)
+    finally:
+        gate.set()
+    assert app.wait_idle(30.0)
+    assert not app.late
+    assert "late" not in g.readout.content
+    # both moves are in, and the drawn results were solved for them: p_rel = p_b - p_a
+    np.testing.assert_allclose(app.sim.obstacles.positions[0], target)
+    np.testing.assert_allclose(app.sim.obstacles.positions[1], positions[1] + 0.3)
+    for r, res in enumerate(app.results):
+        hp = res.halfplanes
+        p_a = app.sim.model.position(app.sim.states[r])
+        for j in range(2):
+            m = hp.sources.index(("obstacle", j))
+            np.testing.assert_allclose(
+                hp.relative_position[0, m], app.sim.obstacles.positions[j] - p_a, atol=1e-12
+            )
+
+
+def test_playing_with_a_late_solve_waits_for_it_without_blocking_the_tick(app):
+    import time
+
+    limit = 0.05
+    app.gui.time_limit.value = limit
+    app.tick(now=0.0)
+    gate, _ = _hold_solver(app)
+    app.request("play")
+    app.tick(now=0.0)
+    dt = app.sim.dt
+    # one period due: a step with the solved results, then the next step's solve (late)
+    app.tick(now=0.6 * dt)
+    app.tick(now=1.2 * dt)
+    assert app.sim.log.n_steps == 1
+    try:
+        assert app.late
+        for k in range(3, 9):
+            t0 = time.perf_counter()
+            app.tick(now=0.6 * k * dt)
+            assert time.perf_counter() - t0 < limit + 1.0
+        assert app.sim.log.n_steps == 1  # no step without the current step's solve
+        assert app.playing
+    finally:
+        gate.set()
+    assert app.wait_idle(30.0)
+    app.tick(now=0.6 * 9 * dt)
+    assert app.sim.log.n_steps == 2
+
+
+def test_a_late_scenario_load_keeps_the_session_until_it_is_ready(app, monkeypatch):
+    import vompc_edu.viewer.app as app_module
+
+    app.gui.time_limit.value = 0.05
+    app.tick()
+    gate = threading.Event()
+
+    class Held(Simulation):
+        def solve(self):
+            assert gate.wait(30.0)
+            return super().solve()
+
+    monkeypatch.setattr(app_module, "Simulation", Held)
+    app.gui.scenario.value = "head_on"
+    app.tick()
+    try:
+        assert app.late
+        assert app.scenario.name == SCENARIO
+        assert "loading head_on… (late)" in app.gui.readout.content
+    finally:
+        gate.set()
+    assert app.wait_idle(30.0)
+    assert app.scenario.name == "head_on"
+    assert app.message == ""

@@ -15,6 +15,19 @@ synchronously in the writing thread; a thread-local flag ignores those.
 Editing happens at the live end of the run. With the time slider on an earlier step the
 recorded run is shown read-only: edits there are refused with a message until the slider is
 back at the end ("Back to live").
+
+Time limit. With `MPCSettings.time_limit` set (the *Time limit* field), the work that an
+edit or a play tick asks of the library (applying new settings, solving every robot's step,
+loading a scenario) runs on a worker thread, and `tick` waits for it at most the limit.
+A late job keeps the simulation to itself: the last result stays drawn, the readouts say
+"solving… (late)", edits that would change the simulation wait in the inbox (the latest
+of each kind wins), view changes still apply, and the result is applied by the first tick
+after it arrives. Without a limit the same work runs in `tick` itself.
+
+Several browsers share one session. viser echoes a client's edit to every *other* client,
+so two clients typing at once could each keep the other's value; after applying (or
+refusing) an edit, the viewer sends the value it kept to every client, and after a drag it
+sends the obstacle's pose to every client, so all of them end on the server's state.
 """
 
 from __future__ import annotations
@@ -22,6 +35,7 @@ from __future__ import annotations
 import contextlib
 import io
 import math
+import queue
 import threading
 import time
 from types import SimpleNamespace
@@ -31,6 +45,7 @@ import numpy as np
 from vompc_edu.backends import UnknownSolverError, available_solvers, resolve_solver
 from vompc_edu.mpc import Obstacles
 from vompc_edu.scenario import (
+    MAX_SPEED,
     ObstacleSpec,
     Scenario,
     ScenarioError,
@@ -58,7 +73,26 @@ PLOT_POINTS = 600
 MAX_SPEED_FACTOR = 50.0
 """Largest accepted simulation speed [simulated s per wall s]."""
 MAX_OBSTACLES_GUI = 64
-"""Most obstacles the GUI lets a session hold."""
+"""Most obstacles the GUI lets a session hold (also for an uploaded scenario)."""
+MAX_ROBOTS_GUI = 16
+"""Most robots of a scenario the viewer loads."""
+MAX_HORIZON_GUI = 200
+"""Longest horizon `N` the GUI accepts (the library accepts more; a team solve at `N = 200`
+already takes most of a second with the default solver)."""
+MAX_COORDINATE_GUI = 1e4
+"""Largest obstacle coordinate the GUI accepts [m]: the gizmo's translation limits."""
+MAX_SPEED_GUI = 100.0
+"""Largest obstacle speed component typed in the GUI [m/s]."""
+MAX_RADIUS_GUI = 100.0
+"""Largest obstacle radius typed in the GUI [m]."""
+MAX_TAU_GUI = 1e3
+"""Largest VO horizon `tau` the GUI accepts [s]."""
+MAX_WEIGHT_GUI = 1e6
+"""Largest cost weight the GUI accepts (the defaults lie between 0.05 and 1e4)."""
+MAX_TIME_LIMIT_GUI = 60.0
+"""Largest solver time limit the GUI accepts [s]."""
+WORKER_IDLE = 2.0
+"""Wall time after which an idle solve worker thread ends (a new job starts another) [s]."""
 PANEL_PX = 420.0
 """Width of viser's GUI panel (`control_width="large"`) [px], kept clear by the camera."""
 
@@ -73,7 +107,14 @@ _VIEW_FIELDS = (
     "show_horizons",
     "show_trails",
 )
-_MPC_FIELDS = ("horizon", "tau", "backend", "solver", *(f"w_{w}" for w in _WEIGHT_FIELDS))
+_MPC_FIELDS = (
+    "horizon",
+    "tau",
+    "backend",
+    "solver",
+    "time_limit",
+    *(f"w_{w}" for w in _WEIGHT_FIELDS),
+)
 _FIELD_ORDER = (
     "scenario",
     "controller",
@@ -89,23 +130,53 @@ _FIELD_ORDER = (
     "scale",
     *_VIEW_FIELDS,
 )
+_VIEW_ONLY_FIELDS = frozenset({"speed", "time", "robot", "obstacle", "scale", *_VIEW_FIELDS})
+"""Fields that never touch the simulation: applied even while a late job holds it."""
+_VIEW_ONLY_ACTIONS = frozenset(
+    {"play", "pause", "toggle_play", "live", "scrub", "export_toml", "export_log"}
+)
+"""Actions that never change the simulation: done even while a late job holds it."""
 
 
 class Refused(ValueError):
     """An edit that the viewer did not apply; its message is shown in the GUI."""
 
 
-def _number(name: str, value, *, positive: bool = False, maximum: float | None = None) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+def _number(
+    name: str,
+    value,
+    *,
+    positive: bool = False,
+    nonnegative: bool = False,
+    maximum: float | None = None,
+) -> float:
+    """`value` as a finite float, or `Refused` naming `name` and the bound it breaks."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(
+        value, (int, float, np.floating, np.integer)
+    ):
         raise Refused(f"{name} must be a number, got {value!r}")
     value = float(value)
     if not math.isfinite(value):
         raise Refused(f"{name} must be finite, got {value!r}")
     if positive and value <= 0:
         raise Refused(f"{name} must be positive, got {value!r}")
-    if maximum is not None and value > maximum:
-        raise Refused(f"{name} must be at most {maximum:g}, got {value!r}")
+    if nonnegative and value < 0:
+        raise Refused(f"{name} must not be negative, got {value!r}")
+    if maximum is not None and abs(value) > maximum:
+        raise Refused(f"{name} must be at most {maximum:g} in size, got {value!r}")
     return value
+
+
+def _vector(name: str, value, *, maximum: float) -> tuple[float, float]:
+    """`value` as two finite floats within `maximum` in size, or `Refused`."""
+    if isinstance(value, np.ndarray):
+        value = value.tolist()
+    if not isinstance(value, (tuple, list)) or len(value) != 2:
+        raise Refused(f"{name} must be two numbers, got {value!r}")
+    return (
+        _number(f"{name}[0]", value[0], maximum=maximum),
+        _number(f"{name}[1]", value[1], maximum=maximum),
+    )
 
 
 def _solver_options(backend: str) -> tuple[str, ...]:
@@ -119,6 +190,84 @@ def _short(exc: BaseException, source: str | None = None) -> str:
     if source and text.startswith(f"{source}: "):
         text = text[len(source) + 2 :]
     return text
+
+
+class _Job:
+    """One piece of library work (`fn()`), run on the worker thread or inline.
+
+    `kind` is `"solve"` (apply pending settings, solve every robot's step) or `"load"`
+    (build and solve the first step of another scenario); `serial` is the app's edit
+    counter when the job was made, so a result computed for an older state is dropped.
+    """
+
+    def __init__(self, kind: str, fn, *, serial: int, sim, label: str = "", on_done=None):
+        self.kind = kind
+        self.fn = fn
+        self.serial = serial
+        self.sim = sim
+        self.label = label
+        self.on_done = on_done
+        self.settings = None
+        """MPC settings the job applies before solving (`None`: the simulation's)."""
+        self.done = threading.Event()
+        self.value = None
+        self.error: BaseException | None = None
+        self.started = time.perf_counter()
+        self.elapsed = 0.0
+        """Wall time the job took [s] (set when done)."""
+
+    def run(self) -> None:
+        """Call `fn`, keep its value or exception, then set `done`."""
+        self.started = time.perf_counter()
+        try:
+            self.value = self.fn()
+        except BaseException as exc:  # handed to the tick that collects the job
+            self.error = exc
+        finally:
+            self.elapsed = time.perf_counter() - self.started
+            self.done.set()
+
+
+class _Worker:
+    """A daemon thread that runs submitted `_Job`s in order; it ends after idling.
+
+    `wake` is set after each job so the viewer loop collects the result at once.
+    """
+
+    def __init__(self, wake: threading.Event) -> None:
+        self._wake = wake
+        self._lock = threading.Lock()
+        self._jobs: queue.SimpleQueue[_Job] = queue.SimpleQueue()
+        self._thread: threading.Thread | None = None
+
+    @property
+    def alive(self) -> bool:
+        """Whether a worker thread runs now."""
+        with self._lock:
+            return self._thread is not None
+
+    def submit(self, job: _Job) -> None:
+        """Queue `job`, starting a thread if none runs."""
+        with self._lock:
+            self._jobs.put(job)
+            if self._thread is None:
+                self._thread = threading.Thread(
+                    target=self._run, name="vompc-viewer-solve", daemon=True
+                )
+                self._thread.start()
+
+    def _run(self) -> None:
+        while True:
+            try:
+                job = self._jobs.get(timeout=WORKER_IDLE)
+            except queue.Empty:
+                with self._lock:
+                    if self._jobs.empty():
+                        self._thread = None
+                        return
+                continue
+            job.run()
+            self._wake.set()
 
 
 class ViewerApp:
@@ -180,6 +329,15 @@ class ViewerApp:
         self._last_trail = -math.inf
         self._plots_dirty = True
         self._editor_dirty = True
+        self._serial = 0
+        """Counts changes of the simulation's state; a job made at an older count is stale."""
+        self._job: _Job | None = None
+        """The library work outstanding (at most one), or `None`."""
+        self._late = False
+        self._pending_settings = None
+        """Settings accepted in the GUI, applied by the next solve job."""
+        self._tick_start = time.perf_counter()
+        self._worker = _Worker(self.wake)
         # a flat top-down view needs no image-based lighting; without it a browser that
         # renders WebGL in software (no GPU) draws the first frame in about a second
         server.scene.configure_environment_map(None)
@@ -187,7 +345,8 @@ class ViewerApp:
         self._scene = ViewerScene(server)
         self._scene.obstacle_gizmo_callback = self._on_gizmo
         self._build_gui()
-        self._load(scenario, controller, *self._prepare(scenario, controller, simulation))
+        sim, results, self.last_solve_time = self._prepare(scenario, controller, simulation)
+        self._load(scenario, controller, sim, results)
         server.on_client_connect(self._on_client_connect)
         self.tick()
 
@@ -218,13 +377,44 @@ class ViewerApp:
         return self._selected_obstacle
 
     @property
+    def late(self) -> bool:
+        """Whether a solve (or a scenario load) is outstanding past the time limit."""
+        return self._job is not None and self._late
+
+    @property
+    def busy(self) -> bool:
+        """Whether library work is outstanding on the worker thread."""
+        return self._job is not None
+
+    def wait_idle(self, timeout: float | None = None) -> bool:
+        """Tick until no library work is outstanding; whether that happened in `timeout` [s]."""
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while True:
+            with self._state_lock:
+                job = self._job
+            if job is None:
+                return True
+            left = None if deadline is None else deadline - time.monotonic()
+            if left is not None and left <= 0:
+                return False
+            job.done.wait(left)
+            self.tick()
+
+    @property
     def view_step(self) -> int | None:
         """Step shown by the time slider, or `None` at the live end of the run."""
         return self._view_k
 
     def move_obstacle(self, j: int, position) -> None:
-        """Move obstacle `j` to `position` [m]: what dragging its gizmo does."""
-        xy = np.asarray(position, dtype=float).reshape(2)
+        """Move obstacle `j` to `position` [m]: what dragging its gizmo does.
+
+        The move is checked by the next `tick` like any edit (a non-finite or far position
+        is refused there); `position` must be two numbers.
+        """
+        try:
+            xy = np.asarray(position, dtype=float).reshape(2)
+        except (TypeError, ValueError):
+            raise ValueError(f"position must be two numbers [m], got {position!r}") from None
         with self._inbox_lock:
             self._drags[int(j)] = (float(xy[0]), float(xy[1]))
         self.wake.set()
@@ -285,7 +475,7 @@ class ViewerApp:
             )
             for j in range(len(obs))
         ]
-        return self.scenario.replace(mpc=sim.settings, obstacles=tuple(specs))
+        return self.scenario.replace(mpc=self._settings(), obstacles=tuple(specs))
 
     # ====================================================================== GUI
     def _build_gui(self) -> None:
@@ -333,6 +523,13 @@ class ViewerApp:
             backends = tuple(b for b in BACKEND_NAMES if available_solvers(b))
             g.backend = gui.add_dropdown("Backend", options=backends or ("direct",))
             g.solver = gui.add_dropdown("Solver", options=("auto",))
+            g.time_limit = gui.add_number(
+                "Time limit [s]",
+                0.0,
+                min=0.0,
+                step=0.01,
+                hint="Wall-time limit of a solve, 0 for none: the viewer never waits longer",
+            )
         with gui.add_folder("Scenario"):
             names = tuple(name for name, _ in list_scenarios())
             g.scenario = gui.add_dropdown("Scenario", options=names or ("-",))
@@ -411,7 +608,11 @@ class ViewerApp:
 
     def _on_upload(self, event) -> None:
         upload = event.target.value
-        self.request("upload", upload.name, bytes(upload.content), client=event.client)
+        name = getattr(upload, "name", None)
+        content = getattr(upload, "content", None)
+        if not isinstance(content, (bytes, bytearray, memoryview)):
+            content = b""
+        self.request("upload", str(name or "<upload>"), bytes(content), client=event.client)
 
     def _on_gizmo(self, j: int, event) -> None:
         phase = getattr(event, "phase", "update")
@@ -438,7 +639,8 @@ class ViewerApp:
         xmin, ymin, xmax, ymax = self.scenario_bounds() if bounds is None else bounds
         width_px, height_px, fov = 1280.0, 800.0, 75.0 * math.pi / 180
         if client is not None:
-            with contextlib.suppress(AttributeError, TypeError, ValueError):
+            # a camera not reported yet raises AssertionError in viser
+            with contextlib.suppress(AssertionError, AttributeError, TypeError, ValueError):
                 cam = client.camera
                 if cam.image_width and cam.image_height:
                     width_px, height_px = float(cam.image_width), float(cam.image_height)
@@ -500,31 +702,58 @@ class ViewerApp:
 
     # ===================================================================== loading
     def _prepare(self, scenario: Scenario, controller: str, simulation=None):
-        """A `Simulation` of `scenario` and its first solved step, or `Refused` (one line)."""
+        """A `Simulation` of `scenario`, its first solved step and the solve's wall time [s].
+
+        Raises `Refused` (one line) for a scenario beyond the viewer's limits or one whose
+        simulation cannot be built or solved.
+        """
+        _check_viewer_limits(scenario)
         try:
             sim = simulation if simulation is not None else Simulation(scenario, controller)
             t0 = time.perf_counter()
             results = sim.solve()
-            self.last_solve_time = time.perf_counter() - t0
+            elapsed = time.perf_counter() - t0
         except Exception as exc:  # whatever the library raises, the session goes on
             raise Refused(f"{scenario.name} with {controller}: {_short(exc)}") from exc
-        return sim, results
+        return sim, results, elapsed
 
-    def _switch(self, scenario: Scenario, controller: str, client, message: str = "") -> bool:
-        """Load `scenario` with `controller` if its first step solves; refuse otherwise."""
-        try:
-            prepared = self._prepare(scenario, controller)
-        except Refused as exc:
-            self._refuse(str(exc), client)
-            return False
-        self._load(scenario, controller, *prepared)
-        self._show_message(message)
-        return True
+    def _switch(self, scenario: Scenario, controller: str, client, message: str = "") -> None:
+        """Load `scenario` with `controller` if its first step solves; refuse otherwise.
+
+        The simulation is built and solved by a `"load"` job (on the worker when a time limit
+        is set): until it is done the current session stays drawn, and a refusal restores
+        the GUI to it.
+        """
+
+        def done(job: _Job) -> None:
+            if isinstance(job.error, Refused):
+                self._refuse(str(job.error), client)
+                self._sync_gui_to_state()
+                return
+            if job.error is not None:
+                raise job.error
+            sim, results, elapsed = job.value
+            self.last_solve_time = elapsed
+            self._load(scenario, controller, sim, results)
+            self._show_message(message)
+
+        self._run_job(
+            _Job(
+                "load",
+                lambda: self._prepare(scenario, controller),
+                serial=self._serial,
+                sim=self.sim,
+                label=f"loading {scenario.name}",
+                on_done=done,
+            )
+        )
 
     def _load(self, scenario: Scenario, controller: str, sim: Simulation, results) -> None:
         self.sim = sim
         self.scenario = scenario
         self.controller = controller
+        self._serial += 1
+        self._pending_settings = None
         self._obstacle_names = [o.name for o in scenario.obstacles]
         self._names_at: list[tuple[str, ...]] = [tuple(self._obstacle_names)]
         self._history: list[list[RobotOverlay]] = []
@@ -574,9 +803,22 @@ class ViewerApp:
             self._write(g.scenario, value=label)
         self._sync_mpc_gui()
         self._sync_obstacle_options()
+        self._sync_view_gui()
+
+    def _sync_view_gui(self) -> None:
+        """Show the view options, the speed and the selections as the session has them."""
+        g = self.gui
+        for key in _VIEW_FIELDS:
+            self._write(getattr(g, key), value=bool(getattr(self.options, key)))
+        self._write(g.scale, value=float(self.options.scale))
+        self._write(g.speed, value=float(self.speed))
+        names = tuple(r.name for r in self.scenario.robots)
+        self._write(g.robot, value=names[min(self.options.selected, len(names) - 1)])
+        if self._obstacle_names:
+            self._write(g.obstacle, value=self._obstacle_names[self._selected_obstacle])
 
     def _sync_mpc_gui(self) -> None:
-        g, s = self.gui, self.sim.settings
+        g, s = self.gui, self._settings()
         self._write(g.horizon, value=int(s.horizon))
         self._write(g.tau, value=float(s.tau))
         for w in _WEIGHT_FIELDS:
@@ -586,6 +828,7 @@ class ViewerApp:
         solvers = _solver_options(s.backend)
         self._write(g.solver, options=solvers)
         self._write(g.solver, value=s.solver if s.solver in solvers else "auto")
+        self._write(g.time_limit, value=float(s.time_limit or 0.0))
 
     def _sync_obstacle_options(self) -> None:
         g = self.gui
@@ -619,19 +862,136 @@ class ViewerApp:
             self._write(g.obs_radius, value=round(float(frame.obstacle_radii[j]), 4))
         self._editor_dirty = False
 
+    # ================================================================= library work
+    def _settings(self):
+        """The MPC settings in force: accepted in the GUI, being applied, or the simulation's."""
+        if self._pending_settings is not None:
+            return self._pending_settings
+        job = self._job
+        if job is not None and job.settings is not None:
+            return job.settings
+        return self.sim.settings
+
+    def _deadline(self) -> float | None:
+        """`perf_counter` time by which this tick stops waiting for library work, or `None`."""
+        limit = self._settings().time_limit
+        return None if limit is None else self._tick_start + float(limit)
+
+    def _run_job(self, job: _Job) -> bool:
+        """Run `job` (inline without a time limit, else on the worker); whether it is done.
+
+        With a time limit the tick waits for the job until its deadline (the tick's start
+        plus the limit of the settings in force, including those the job applies); a job
+        still running then is collected by a later tick.
+        """
+        self._job = job
+        deadline = self._deadline()
+        if deadline is None:
+            job.run()
+        else:
+            self._worker.submit(job)
+            job.done.wait(max(0.0, deadline - time.perf_counter()))
+        if self._collect():
+            return True
+        if not self._late:
+            self._late = True
+            self._dirty = True
+        return False
+
+    def _collect(self) -> bool:
+        """Apply the outstanding job if it is done; whether none is outstanding now."""
+        job = self._job
+        if job is None:
+            return True
+        if not job.done.is_set():
+            return False
+        self._job = None
+        self._late = False
+        self._dirty = True
+        if job.kind == "load":
+            job.on_done(job)
+            return True
+        if isinstance(job.error, Refused):
+            self._refuse(str(job.error))
+            self._sync_mpc_gui()
+            self._needs_solve = True
+            return True
+        if job.error is not None:
+            raise job.error
+        if job.sim is self.sim and job.serial == self._serial:
+            self.last_solve_time = job.elapsed
+            self._set_results(job.value)
+        return True
+
+    def _solve_current(self) -> bool:
+        """Solve every robot's step at the current time; whether the results are current."""
+        if not self._collect():
+            return False
+        if not self._needs_solve:
+            return True
+        sim, old, new = self.sim, self.sim.settings, self._pending_settings
+        self._pending_settings = None
+
+        def work():
+            if new is not None and new != sim.settings:
+                try:
+                    sim.set_settings(new)
+                except Exception as exc:
+                    with contextlib.suppress(Exception):  # restoring must not raise here
+                        sim.set_settings(old)
+                    raise Refused(_short(exc, self.scenario.source)) from exc
+            return sim.solve()
+
+        job = _Job("solve", work, serial=self._serial, sim=sim, label="solving")
+        job.settings = new
+        self._run_job(job)
+        return not self._needs_solve
+
+    def _set_results(self, results) -> None:
+        self.results = results
+        self._current = [overlay_from_result(r, self.sim.model) for r in results]
+        self._needs_solve = False
+        self._dirty = True
+        self._plots_dirty = True
+
     # ====================================================================== tick
     def _tick(self, now: float) -> bool:
+        self._tick_start = time.perf_counter()
+        self._collect()
         with self._inbox_lock:
             actions, self._actions = self._actions, []
             fields_, self._fields = self._fields, {}
             drags, self._drags = self._drags, {}
-        for action, args, client in actions:
-            self._do_action(action, args, client)
+        held_actions: list[tuple] = []
+        for idx, (action, args, client) in enumerate(actions):
+            if self._job is not None and action not in _VIEW_ONLY_ACTIONS:
+                held_actions = actions[idx:]
+                break
+            if not self._do_action(action, args, client):
+                held_actions = actions[idx:]
+                break
+        held_fields: dict[str, object] = {}
         for key in _FIELD_ORDER:
-            if key in fields_:
-                self._apply_field(key, fields_[key])
+            if key not in fields_:
+                continue
+            if self._job is not None and key not in _VIEW_ONLY_FIELDS:
+                held_fields[key] = fields_[key]
+                continue
+            self._apply_field(key, fields_[key])
+        held_drags: dict[int, tuple[float, float]] = {}
         for j, xy in drags.items():
-            self._edit_obstacle(j, position=xy, from_gizmo=True)
+            if self._job is not None:
+                held_drags[j] = xy
+            else:
+                self._edit_obstacle(j, position=xy, from_gizmo=True)
+        if held_actions or held_fields or held_drags:
+            # kept for the tick after the late job; newer edits of the same field win
+            with self._inbox_lock:
+                self._actions = held_actions + self._actions
+                self._fields = {**held_fields, **self._fields}
+                self._drags = {**held_drags, **self._drags}
+        if self._scene.pose_resend_pending:
+            self._dirty = True
         if self.playing:
             self._advance(now)
         self._last_tick = now
@@ -652,11 +1012,16 @@ class ViewerApp:
         dt = self.sim.dt
         if self._accum < dt:
             return
-        self._accum -= dt
+        if self._job is None and self._step_once():
+            self._accum -= dt
         self._accum = min(self._accum, dt)  # never queue up more than one period
-        self._step_once()
 
-    def _step_once(self) -> None:
+    def _step_once(self) -> bool:
+        """Advance one period (or one recorded step); whether it happened.
+
+        It does not happen while library work is outstanding: the step needs the current
+        step's results, and the simulation belongs to the job.
+        """
         if self._view_k is not None:
             # playing back the recording
             self._view_k += 1
@@ -665,13 +1030,14 @@ class ViewerApp:
             self._dirty = True
             self._plots_dirty = True
             self._editor_dirty = True
-            return
+            return True
+        if self._job is not None or (self._needs_solve and not self._solve_current()):
+            return False
         sim = self.sim
-        if self._needs_solve:
-            self._solve_current()
         before = sim.obstacles
         t_before = sim.t
         sim.make_step(self.results)
+        self._serial += 1
         self._history.append(self._current)
         self._names_at.append(tuple(self._obstacle_names))
         self._record_collisions(before)
@@ -685,22 +1051,11 @@ class ViewerApp:
             self.playing = False
             self._write(self.gui.play, label="Play")
             self._show_message(f"End of the scenario ({end:g} s): Play continues the run.")
-
-    def _solve_current(self) -> None:
-        t0 = time.perf_counter()
-        results = self.sim.solve()
-        self.last_solve_time = time.perf_counter() - t0
-        self._set_results(results)
-
-    def _set_results(self, results) -> None:
-        self.results = results
-        self._current = [overlay_from_result(r, self.sim.model) for r in results]
-        self._needs_solve = False
-        self._dirty = True
-        self._plots_dirty = True
+        return True
 
     # ------------------------------------------------------------------ actions
-    def _do_action(self, action: str, args: tuple, client) -> None:
+    def _do_action(self, action: str, args: tuple, client) -> bool:
+        """Do one queued action; `False` when it must wait for a late job (kept queued)."""
         g = self.gui
         if action in ("play", "toggle_play", "pause"):
             play = (not self.playing) if action == "toggle_play" else action == "play"
@@ -713,13 +1068,18 @@ class ViewerApp:
         elif action == "step":
             self.playing = False
             self._write(g.play, label="Play")
-            self._step_once()
+            return self._step_once()
         elif action == "reset":
             self._reset(client)
         elif action == "live":
             self._scrub(None)
         elif action == "scrub":
-            self._scrub(int(args[0]))
+            k = args[0] if args else None
+            if isinstance(k, (bool, np.bool_)) or not isinstance(k, (int, np.integer)):
+                self._refuse(f"step must be an integer, got {k!r}", client)
+                self._dirty = True
+            else:
+                self._scrub(int(k))
         elif action == "add_obstacle":
             self._add_obstacle(client)
         elif action == "remove_obstacle":
@@ -733,7 +1093,7 @@ class ViewerApp:
                 _uniform_log(self.sim.log).save(buffer)
             except ValueError as exc:
                 self._refuse(f"cannot export the log: {_short(exc)}", client)
-                return
+                return True
             self._offer(
                 f"{self.scenario.name}_{self.controller}_log.npz", buffer.getvalue(), client
             )
@@ -743,6 +1103,7 @@ class ViewerApp:
             self._load_named(str(args[0]), client)
         else:
             raise ValueError(f"unknown action {action!r}")
+        return True
 
     def _offer(self, name: str, content: bytes, client) -> None:
         self.last_download = (name, content)
@@ -784,13 +1145,17 @@ class ViewerApp:
     def _upload(self, name: str, content: bytes, client) -> None:
         try:
             scenario = scenario_from_toml(content, name or "<upload>")
-        except (ScenarioError, ValueError) as exc:
+            _check_viewer_limits(scenario)
+        except (Refused, ScenarioError, ValueError) as exc:
             self._refuse(_short(exc), client)
             return
         self._switch(scenario, self.controller, client)
 
     def _load_named(self, name: str, client) -> None:
         if name.endswith("(uploaded)"):
+            if name != f"{self.scenario.name} (uploaded)":
+                self._refuse(f"no uploaded scenario {name!r}", client)
+                self._sync_gui_to_state()
             return
         try:
             scenario = load_scenario(name)
@@ -798,25 +1163,47 @@ class ViewerApp:
             self._refuse(_short(exc), client)
             self._sync_gui_to_state()
             return
-        if not self._switch(scenario, self.controller, client):
-            self._sync_gui_to_state()
+        self._switch(scenario, self.controller, client)
 
     # ------------------------------------------------------------------- fields
     def _apply_field(self, key: str, client) -> None:
+        """Apply the GUI field `key`; a refused value is replaced by the last good one.
+
+        Either way the value kept is sent to every browser (viser echoes an edit only to
+        the clients other than its sender, so two senders could otherwise disagree).
+        """
+        try:
+            self._apply_field_value(key, client)
+        finally:
+            if client is not None:
+                _resend_value(getattr(self.gui, key))
+
+    def _apply_field_value(self, key: str, client) -> None:
         g = self.gui
         if key == "speed":
             try:
                 self.speed = _number(
                     "speed", g.speed.value, positive=True, maximum=MAX_SPEED_FACTOR
                 )
+                self._dirty = True
             except Refused as exc:
                 self._refuse(str(exc), client)
                 self._write(g.speed, value=self.speed)
         elif key == "time":
             value = g.time.value
-            if not isinstance(value, (int, float)) or not math.isfinite(value):
-                self._refuse(f"step must be a number, got {value!r}", client)
+            n_steps = self.sim.log.n_steps
+            bad = (
+                isinstance(value, (bool, np.bool_))
+                or not isinstance(value, (int, float, np.integer, np.floating))
+                or not math.isfinite(value)
+                or value != int(value)
+                or not 0 <= value <= n_steps
+            )
+            if bad:
+                self._refuse(f"step must be an integer in 0..{n_steps}, got {value!r}", client)
                 self._dirty = True
+                shown = n_steps if self._view_k is None else self._view_k
+                self._write(g.time, value=shown)
                 return
             self._scrub(int(value))
         elif key == "robot":
@@ -824,11 +1211,17 @@ class ViewerApp:
             if g.robot.value in names:
                 self.options.selected = names.index(g.robot.value)
                 self._dirty = True
+            else:
+                self._refuse(f"there is no robot {g.robot.value!r}", client)
+                self._write(g.robot, value=names[self.options.selected])
         elif key == "obstacle":
             if g.obstacle.value in self._obstacle_names:
                 self._selected_obstacle = self._obstacle_names.index(g.obstacle.value)
                 self._editor_dirty = True
                 self._dirty = True
+            elif self._obstacle_names or g.obstacle.value != "-":
+                self._refuse(f"there is no obstacle {g.obstacle.value!r}", client)
+                self._sync_obstacle_options()
         elif key in ("obs_position", "obs_velocity", "obs_radius"):
             j = self._selected_obstacle
             value = getattr(g, key).value
@@ -842,12 +1235,17 @@ class ViewerApp:
                 self._refuse(str(exc), client)
                 self._write(g.scale, value=self.options.scale)
         elif key in _VIEW_FIELDS:
-            setattr(self.options, key, bool(getattr(g, key).value))
-            self._dirty = True
+            value = getattr(g, key).value
+            if isinstance(value, (bool, np.bool_)):
+                setattr(self.options, key, bool(value))
+                self._dirty = True
+            else:
+                self._refuse(f"{key} must be true or false, got {value!r}", client)
+                self._write(getattr(g, key), value=bool(getattr(self.options, key)))
         elif key in _MPC_FIELDS:
             self._edit_settings(key, client)
         elif key == "controller":
-            self._change_controller(str(g.controller.value), client)
+            self._change_controller(g.controller.value, client)
         elif key == "scenario" and g.scenario.value != self.scenario.name:
             self._load_named(str(g.scenario.value), client)
 
@@ -867,14 +1265,24 @@ class ViewerApp:
             return False
         if not 0 <= j < len(obs):
             self._refuse(f"there is no obstacle {j}", client)
+            self._editor_dirty = True
+            self._dirty = True
             return False
-        p = obs.positions[j] if position is None else position
-        v = obs.velocities[j] if velocity is None else velocity
-        r = obs.radii[j] if radius is None else radius
+        name = self._obstacle_names[j]
         try:
-            spec = ObstacleSpec(name=self._obstacle_names[j], position=p, velocity=v, radius=r)
-        except (ValueError, TypeError) as exc:
-            self._refuse(f"{self._obstacle_names[j]}: {_short(exc)}", client)
+            # the viewer's own bounds first, then the scenario's checks of the whole obstacle
+            if position is not None:
+                position = _vector("position", position, maximum=MAX_COORDINATE_GUI)
+            if velocity is not None:
+                velocity = _vector("velocity", velocity, maximum=min(MAX_SPEED_GUI, MAX_SPEED))
+            if radius is not None:
+                radius = _number("radius", radius, positive=True, maximum=MAX_RADIUS_GUI)
+            p = obs.positions[j] if position is None else position
+            v = obs.velocities[j] if velocity is None else velocity
+            r = obs.radii[j] if radius is None else radius
+            spec = ObstacleSpec(name=name, position=p, velocity=v, radius=r)
+        except (Refused, ValueError, TypeError) as exc:
+            self._refuse(f"{name}: {_short(exc)}", client)
             self._editor_dirty = True
             self._dirty = True
             return False
@@ -889,6 +1297,7 @@ class ViewerApp:
         ):
             return True
         sim.set_obstacles(Obstacles(positions, velocities, radii))
+        self._serial += 1
         self._needs_solve = True
         self._dirty = True
         if not from_gizmo or j == self._selected_obstacle:
@@ -910,7 +1319,7 @@ class ViewerApp:
         v_robot = sim.model.world_velocity(sim.states[i])
         speed = float(np.hypot(*v_robot))
         ahead = v_robot / speed if speed > 1e-3 else np.array([1.0, 0.0])
-        position = p_robot + 3.0 * ahead
+        position = np.clip(p_robot + 3.0 * ahead, -MAX_COORDINATE_GUI, MAX_COORDINATE_GUI)
         k = len(self._obstacle_names) + 1
         while f"obstacle{k}" in self._obstacle_names:
             k += 1
@@ -923,6 +1332,7 @@ class ViewerApp:
                 np.concatenate([obs.radii, [0.35]]),
             )
         )
+        self._serial += 1
         self._names_at[-1] = tuple(self._obstacle_names)
         self._selected_obstacle = len(self._obstacle_names) - 1
         self._sync_obstacle_options()
@@ -941,6 +1351,7 @@ class ViewerApp:
         keep = np.arange(len(obs)) != j
         del self._obstacle_names[j]
         sim.set_obstacles(Obstacles(obs.positions[keep], obs.velocities[keep], obs.radii[keep]))
+        self._serial += 1
         self._names_at[-1] = tuple(self._obstacle_names)
         self._selected_obstacle = max(0, min(j, len(self._obstacle_names) - 1))
         self._sync_obstacle_options()
@@ -948,48 +1359,68 @@ class ViewerApp:
         self._dirty = True
 
     def _edit_settings(self, key: str, client) -> None:
+        """Check the MPC fields; accepted settings are applied by the next solve job."""
         g, sim = self.gui, self.sim
-        old = sim.settings
-        if key == "backend":
+        old = self._settings()
+        if key == "backend" and g.backend.value in g.backend.options:
             solvers = _solver_options(str(g.backend.value))
             self._write(g.solver, options=solvers)
             if g.solver.value not in solvers:
                 self._write(g.solver, value="auto")
-        changes = {
-            "horizon": g.horizon.value,
-            "tau": g.tau.value,
-            "backend": str(g.backend.value),
-            "solver": str(g.solver.value),
-            "weights": {w: getattr(g, f"w_{w}").value for w in _WEIGHT_FIELDS},
-        }
         try:
-            horizon = changes["horizon"]
-            if isinstance(horizon, float):
-                if not math.isfinite(horizon) or horizon != int(horizon):
-                    raise Refused(f"horizon must be a positive integer, got {horizon!r}")
-                changes["horizon"] = int(horizon)
-            for w, value in changes["weights"].items():
-                _number(f"weight {w}", value)
-            _number("tau", changes["tau"])
-            new = self.scenario.with_mpc(**changes).mpc
+            if g.backend.value not in g.backend.options:
+                raise Refused(f"backend {g.backend.value!r} is not installed")
+            if g.solver.value not in g.solver.options:
+                raise Refused(
+                    f"solver {g.solver.value!r} is not installed for the {g.backend.value} backend"
+                )
+            horizon = _number("horizon", g.horizon.value, positive=True, maximum=MAX_HORIZON_GUI)
+            if horizon != int(horizon):
+                raise Refused(f"horizon must be a positive integer, got {g.horizon.value!r}")
+            limit = _number(
+                "time limit", g.time_limit.value, nonnegative=True, maximum=MAX_TIME_LIMIT_GUI
+            )
+            changes = {
+                "horizon": int(horizon),
+                "tau": _number("tau", g.tau.value, positive=True, maximum=MAX_TAU_GUI),
+                "backend": str(g.backend.value),
+                "solver": str(g.solver.value),
+                "time_limit": limit if limit > 0 else None,
+                "weights": {
+                    w: _number(
+                        f"weight {w}",
+                        getattr(g, f"w_{w}").value,
+                        nonnegative=True,
+                        maximum=MAX_WEIGHT_GUI,
+                    )
+                    for w in _WEIGHT_FIELDS
+                },
+            }
+            new = self.scenario.replace(mpc=old).with_mpc(**changes).mpc
             if new == old:
+                self._sync_mpc_gui()  # e.g. 0.0 written back as the time limit's "none"
                 return
             if sim.kind != "orca":
                 resolve_solver(new.backend, new.solver, sim.controllers[0].structure)
-            sim.set_settings(new)
         except (Refused, ScenarioError, UnknownSolverError, ValueError, TypeError) as exc:
-            with contextlib.suppress(Exception):  # restoring must not raise here
-                sim.set_settings(old)
             self._refuse(_short(exc, self.scenario.source), client)
             self._sync_mpc_gui()
             return
+        self._pending_settings = new
+        self._serial += 1
         self._needs_solve = True
         self._dirty = True
         if self.message.startswith("Refused"):
             self._show_message("")
 
-    def _change_controller(self, kind: str, client) -> None:
+    def _change_controller(self, kind, client) -> None:
         if kind == self.controller:
+            return
+        if kind not in CONTROLLER_KINDS:
+            self._refuse(
+                f"controller must be one of {', '.join(CONTROLLER_KINDS)}, got {kind!r}", client
+            )
+            self._write(self.gui.controller, value=self.controller)
             return
         try:
             edited = self.edited_scenario()
@@ -997,10 +1428,7 @@ class ViewerApp:
             self._refuse(_short(exc), client)
             self._write(self.gui.controller, value=self.controller)
             return
-        if not self._switch(
-            edited, kind, client, f"Controller {kind}: the run restarted at t = 0."
-        ):
-            self._write(self.gui.controller, value=self.controller)
+        self._switch(edited, kind, client, f"Controller {kind}: the run restarted at t = 0.")
 
     # ================================================================== drawing
     def current_frame(self) -> Frame:
@@ -1115,8 +1543,10 @@ class ViewerApp:
         self.options.update_trails = not self.playing or now - self._last_trail >= TRAIL_PERIOD
         if self.options.update_trails:
             self._last_trail = now
+        with self._inbox_lock:
+            hold = set(self._drags)  # moves waiting for a late job: the browser has them
         with self.server.atomic():
-            self._scene.draw(frame, self.options)
+            self._scene.draw(frame, self.options, hold=hold)
             self._update_gui(frame)
         self._dirty = False
         self.last_render_time = time.perf_counter() - t0
@@ -1128,6 +1558,8 @@ class ViewerApp:
         self._write(g.time, value=frame.step)
         mode = "live" if frame.live else "recorded, read-only"
         state = f"playing ×{self.speed:g}" if self.playing else "paused"
+        if self.late:
+            state += f" · {self._job.label}… (late)"
         self._write(
             g.status,
             content=(
@@ -1142,7 +1574,15 @@ class ViewerApp:
             self._sync_obstacle_editor()
 
     def _readout(self, frame: Frame) -> str:
-        rows = [
+        rows = []
+        if self.late:
+            limit = self._settings().time_limit
+            rows += [
+                f"**{self._job.label}… (late)**: over the time limit of {limit:g} s; "
+                "the last result is drawn until the new one arrives, and edits wait.",
+                "",
+            ]
+        rows += [
             "| robot | status | solver | fallback | solve [ms] | slack now / horizon [m/s] "
             "| clearance [m] |",
             "|---|---|---|---|---|---|---|",
@@ -1344,3 +1784,39 @@ def _pad_to(a: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
     out = np.full(shape, np.nan)
     out[tuple(slice(0, s) for s in a.shape)] = a
     return out
+
+
+def _check_viewer_limits(scenario: Scenario) -> None:
+    """Refuse a scenario beyond what the viewer runs interactively (see the `MAX_*_GUI`)."""
+    s = scenario.mpc
+    checks = (
+        (len(scenario.robots) <= MAX_ROBOTS_GUI, f"at most {MAX_ROBOTS_GUI} robots"),
+        (len(scenario.obstacles) <= MAX_OBSTACLES_GUI, f"at most {MAX_OBSTACLES_GUI} obstacles"),
+        (s.horizon <= MAX_HORIZON_GUI, f"a horizon of at most {MAX_HORIZON_GUI}"),
+        (s.tau <= MAX_TAU_GUI, f"a VO horizon tau of at most {MAX_TAU_GUI:g} s"),
+        (
+            s.time_limit is None or s.time_limit <= MAX_TIME_LIMIT_GUI,
+            f"a time limit of at most {MAX_TIME_LIMIT_GUI:g} s",
+        ),
+        (
+            all(getattr(s.weights, w) <= MAX_WEIGHT_GUI for w in _WEIGHT_FIELDS),
+            f"cost weights of at most {MAX_WEIGHT_GUI:g}",
+        ),
+    )
+    for ok, text in checks:
+        if not ok:
+            raise Refused(f"{scenario.name}: the viewer runs scenarios with {text}")
+
+
+def _resend_value(handle) -> None:
+    """Send `handle`'s value to every client, the one that sent it included.
+
+    viser's GUI handles skip an assignment of the value they already hold, so the update
+    message is queued directly (a viser without these internals leaves it to viser's echo).
+    """
+    with contextlib.suppress(AttributeError, ImportError, TypeError):
+        from viser._messages import GuiUpdateMessage
+
+        impl = handle._impl
+        message = GuiUpdateMessage(impl.uuid, {"value": impl.value})
+        impl.gui_api._websock_interface.queue_message(message)

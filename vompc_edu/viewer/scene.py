@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import functools
 import math
+import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -199,6 +200,26 @@ class NodeRegistry:
             sent[key] = value
             self.updates += 1
 
+    def resend_position(self, name: str, position) -> None:
+        """Set `name`'s position and send it to every client even if the handle holds it.
+
+        A gizmo dragged by one browser is echoed by viser to the *other* browsers only; two
+        browsers dragging at once could each keep the other's pose. The message is queued
+        directly (viser's setter skips a pose the handle already holds).
+        """
+        handle = self.nodes[name]
+        value = np.asarray(position, dtype=float).reshape(3)
+        handle.position = value
+        self._sent[name]["position"] = value
+        try:
+            from viser._messages import SetPositionMessage
+
+            message = SetPositionMessage(name, tuple(float(x) for x in value))
+            handle._impl.api._queue_scene_message(message)
+        except (AttributeError, ImportError, TypeError):
+            return  # another viser: its own echo has to do
+        self.updates += 1
+
     def hide(self, name: str) -> None:
         """Hide `name` if it exists."""
         if name in self.nodes:
@@ -285,10 +306,14 @@ class ViewerScene:
         self.scene = server.scene
         self.nodes = NodeRegistry(server.scene)
         self.obstacle_gizmo_callback: Callable[[int, object], object] | None = None
+        self._pose_lock = threading.Lock()
+        """Guards `_dragging` and `_resend_pose`, written by gizmo callbacks."""
         self._dragging: set[int] = set()
+        self._resend_pose: set[int] = set()
         self._grid_extent: tuple[float, float, float, float] | None = None
         self.last_drawn: dict[str, np.ndarray] = {}
         """World geometry of the last frame by node name (for tests and the benchmark)."""
+        self._hold: set[int] = set()
 
     # ------------------------------------------------------------------ factories
     def _frame(self, name: str):
@@ -390,15 +415,37 @@ class ViewerScene:
 
     # ------------------------------------------------------------------- drawing
     def set_dragging(self, j: int, active: bool) -> None:
-        """Mark gizmo `j` as held by a browser (its pose is then left to the browser)."""
-        if active:
-            self._dragging.add(j)
-        else:
-            self._dragging.discard(j)
+        """Mark gizmo `j` as held by a browser (its pose is then left to the browser).
 
-    def draw(self, frame: Frame, options: ViewOptions) -> None:
-        """Update every node to show `frame` (call inside `server.atomic()`)."""
+        When the drag ends, the next `draw` sends the gizmo's pose to every browser.
+        """
+        with self._pose_lock:
+            if active:
+                self._dragging.add(j)
+                self._resend_pose.discard(j)
+            else:
+                self._dragging.discard(j)
+                self._resend_pose.add(j)
+
+    @property
+    def dragging(self) -> frozenset[int]:
+        """Obstacles whose gizmo a browser holds now."""
+        with self._pose_lock:
+            return frozenset(self._dragging)
+
+    @property
+    def pose_resend_pending(self) -> bool:
+        """Whether a finished drag waits for `draw` to send its gizmo's pose to all."""
+        with self._pose_lock:
+            return bool(self._resend_pose)
+
+    def draw(self, frame: Frame, options: ViewOptions, hold=()) -> None:
+        """Update every node to show `frame` (call inside `server.atomic()`).
+
+        The gizmos of the obstacles in `hold` (moves not applied yet) keep their pose.
+        """
         self.last_drawn = {}
+        self._hold = set(hold)
         self._draw_grid(frame)
         self._draw_leader(frame)
         self._draw_robots(frame, options)
@@ -555,11 +602,16 @@ class ViewerScene:
         sel = min(max(options.selected, 0), max(frame.n_robots - 1, 0))
         r_rob = float(frame.safety_radii[sel]) if frame.n_robots else 0.0
         verts, faces = _DISC
+        with self._pose_lock:
+            left_alone = self._dragging | self._hold
+            resend = self._resend_pose - left_alone
         for j in range(frame.n_obstacles):
             base = f"/obstacles/{j}"
             p = frame.obstacle_positions[j]
             nodes.get(base, self._gizmo(j))
-            if j not in self._dragging:
+            if j in resend:
+                nodes.resend_position(base, np.array([p[0], p[1], 0.0]))
+            elif j not in left_alone:
                 nodes.set(base, position=np.array([p[0], p[1], 0.0]))
             nodes.set(base, visible=True)
             r = float(frame.obstacle_radii[j])
@@ -591,6 +643,9 @@ class ViewerScene:
                 visible=True,
             )
             self.last_drawn[base] = np.array([p[0], p[1]])
+        with self._pose_lock:
+            # sent now, or the obstacle is gone
+            self._resend_pose -= resend | {j for j in self._resend_pose if j >= frame.n_obstacles}
         self._hide_indexed("/obstacles/", frame.n_obstacles)
 
     def _draw_horizons(self, frame: Frame, options: ViewOptions) -> None:

@@ -649,7 +649,8 @@ def test_a_late_solve_returns_the_tick_at_the_limit_and_applies_the_result_later
     app.tick()
     elapsed = time.perf_counter() - t0
     try:
-        assert entered.is_set() and not gate.is_set()  # returned while the solver still runs
+        assert entered.is_set()  # the tick returned while the solver still runs
+        assert not gate.is_set()
         assert elapsed < limit + 1.0  # the wait is bounded by the limit (+ drawing, generous)
         assert app.late
         assert "solving… (late)" in g.readout.content

@@ -175,4 +175,3 @@ class HeadlessClient:
 
     def __exit__(self, *exc) -> None:
         self.close()
-

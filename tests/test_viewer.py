@@ -273,38 +273,177 @@ def test_changing_the_horizon_redraws_horizons_with_n_plus_one_points(app):
     assert log.n_steps == 1
 
 
+NAN, INF = math.nan, math.inf
+BAD_VALUES = {
+    # every input field of the GUI (buttons and the upload are tested apart), with values
+    # that viser passes through: its setters cast to the field's type first
+    "speed": [NAN, INF, -INF, 0.0, -1.0, 1e6],
+    "time": [-1, 10**6],
+    "robot": ["no_such_robot"],
+    "scale": [NAN, INF, 0.0, -2.0, 1e6],
+    "obstacle": ["no_such_obstacle"],
+    "obs_position": [(NAN, 0.0), (INF, 1.0), (0.0, -INF), (1e5, 0.0)],
+    "obs_velocity": [(NAN, 0.0), (0.0, INF), (1e3, 0.0)],
+    "obs_radius": [-1.0, 0.0, NAN, INF, 1e6],
+    "controller": ["no_such_controller"],
+    "horizon": [0, -3, 10**6],
+    "tau": [NAN, INF, 0.0, -1.0, 1e9],
+    "w_position": [-1.0, NAN, INF, 1e9],
+    "w_velocity": [-1.0, NAN],
+    "w_formation": [-1.0, INF],
+    "w_input": [-0.1, NAN],
+    "w_slack": [-1.0, 1e9],
+    "backend": ["no_such_backend"],
+    "solver": ["no_such_solver"],
+    "time_limit": [-1.0, NAN, INF, 1e6],
+    "scenario": ["no_such_scenario"],
+}
+# the view checkboxes hold a bool whatever is assigned (viser casts), so none can be bad
+
+
+def _serves(app) -> bool:
+    """Whether the viser server still answers an HTTP request for the page."""
+    import urllib.request
+
+    url = f"http://127.0.0.1:{app.server.get_port()}/"
+    with urllib.request.urlopen(url, timeout=10) as response:
+        return response.status == 200
+
+
 @pytest.mark.parametrize(
-    ("field", "bad"),
-    [
-        ("obs_radius", -1.0),
-        ("obs_radius", math.nan),
-        ("obs_velocity", (math.nan, 0.0)),
-        ("obs_position", (math.inf, 1.0)),
-        ("horizon", 0),
-        ("tau", math.nan),
-        ("w_slack", -1.0),
-        ("scale", 0.0),
-        ("speed", math.nan),
-        ("solver", "no_such_solver"),
-    ],
+    ("field", "bad"), [(field, bad) for field, values in BAD_VALUES.items() for bad in values]
 )
 def test_bad_values_are_refused_and_the_last_good_value_comes_back(app, field, bad):
     handle = getattr(app.gui, field)
     good = handle.value
     obstacles, settings = app.sim.obstacles, app.sim.settings
+    scenario, controller = app.scenario, app.controller
     handle.value = bad
     app.tick()
     assert app.message.startswith("Refused")
     assert app.gui.message.visible
     assert handle.value == good
     assert app.sim.settings == settings
+    assert (app.scenario, app.controller) == (scenario, controller)
     np.testing.assert_array_equal(app.sim.obstacles.positions, obstacles.positions)
+    np.testing.assert_array_equal(app.sim.obstacles.velocities, obstacles.velocities)
     np.testing.assert_array_equal(app.sim.obstacles.radii, obstacles.radii)
+    assert _serves(app)
     # the session goes on: a good edit afterwards is applied and clears the message
     app.move_obstacle(0, obstacles.positions[0] + 0.5)
     app.tick()
     assert app.message == ""
     np.testing.assert_allclose(app.sim.obstacles.positions[0], obstacles.positions[0] + 0.5)
+
+
+def test_every_input_field_of_the_gui_is_audited(app):
+    """The audit above covers each field the app creates (a new field must be added there)."""
+    import viser
+
+    inputs = {
+        name
+        for name, handle in vars(app.gui).items()
+        if isinstance(handle, viser.GuiInputHandle)
+        and not isinstance(handle, (viser.GuiButtonHandle, viser.GuiUploadButtonHandle))
+    }
+    checkboxes = {n for n in inputs if isinstance(getattr(app.gui, n).value, bool)}
+    assert checkboxes  # the view switches
+    assert inputs - checkboxes == set(BAD_VALUES)
+
+
+def _raw_update(client, handle, value) -> None:
+    client.send({"type": "GuiUpdateMessage", "uuid": handle._impl.uuid, "updates": {"value": value}})
+
+
+def test_values_of_a_wrong_type_from_a_client_change_nothing_and_the_sender_sees_the_kept_one(
+    app,
+):
+    from vompc_edu.viewer import ViewerLoop
+    from vompc_edu.viewer.client import HeadlessClient
+
+    g = app.gui
+    loop = ViewerLoop(app)
+    loop.start()
+    client = HeadlessClient(app.server.get_port())
+    try:
+        assert client.wait_for(lambda: len(app.server.get_clients()) == 1)
+        with app.lock:
+            obstacles, settings = app.sim.obstacles, app.sim.settings
+        # what a client can send that viser does not cast away: lists of the wrong length,
+        # NaN; what viser cannot cast (strings, null) it drops before the app sees it
+        cases = [
+            (g.obs_position, [1.0, 2.0, 3.0]),
+            (g.obs_velocity, [0.1]),
+            (g.obs_radius, "abc"),
+            (g.obs_radius, None),
+            (g.horizon, "20"),
+            (g.tau, NAN),
+            (g.speed, [1.0, 2.0]),
+            (g.robot, 3),
+            (g.solver, None),
+        ]
+        for handle, bad in cases:
+            kept = handle.value
+            _raw_update(client, handle, bad)
+            assert client.wait_for(lambda h=handle, k=kept: h.value == k and _same(client, h, k))
+        with app.lock:
+            assert app.sim.settings == settings
+            np.testing.assert_array_equal(app.sim.obstacles.positions, obstacles.positions)
+            np.testing.assert_array_equal(app.sim.obstacles.velocities, obstacles.velocities)
+            np.testing.assert_array_equal(app.sim.obstacles.radii, obstacles.radii)
+        assert _serves(app)
+        # the connection still carries edits
+        _raw_update(client, g.obs_radius, 0.5)
+        assert client.wait_for(lambda: float(app.sim.obstacles.radii[app.selected_obstacle]) == 0.5)
+        assert client.error is None
+    finally:
+        client.close()
+        loop.stop()
+
+
+def _same(client, handle, value) -> bool:
+    shown = client.value(handle)
+    if isinstance(value, tuple):
+        return shown is not None and tuple(shown) == value
+    return shown == value
+
+
+def _scenario_text(name: str = "head_on", **mpc) -> bytes:
+    sc = load_scenario(name)
+    if mpc:
+        sc = sc.replace(mpc=sc.mpc.with_changes(**mpc))
+    return sc.to_toml().encode()
+
+
+BAD_UPLOADS = {
+    "random bytes": bytes(np.random.default_rng(3).integers(0, 256, 4096, dtype=np.uint8)),
+    "not UTF-8": "name = 'caf\u00e9'".encode("latin-1"),
+    "empty": b"",
+    "not TOML": b"this is = = not TOML",
+    "TOML but no scenario": b"[table]\nkey = 1\n",
+    "scenario with an unknown field": _scenario_text().replace(
+        b"[scenario]", b"[scenario]\ncolour = 'red'"
+    ),
+    "solver not installed": _scenario_text(backend="qpsolvers", solver="gurobi"),
+    "too long a horizon": _scenario_text(horizon=500),
+    "too large": b"#" * 2_000_000,
+}
+
+
+@pytest.mark.parametrize("kind", list(BAD_UPLOADS))
+def test_an_upload_that_is_no_valid_scenario_is_refused_with_a_message(app, kind):
+    scenario, settings = app.scenario, app.sim.settings
+    app.request("upload", f"{kind}.toml", BAD_UPLOADS[kind])
+    app.tick()
+    assert app.message.startswith("Refused")
+    assert app.gui.message.visible
+    assert app.scenario == scenario
+    assert app.sim.settings == settings
+    assert app.gui.scenario.value == SCENARIO
+    assert _serves(app)
+    app.request("step")
+    app.tick()
+    assert app.sim.log.n_steps == 1
 
 
 def test_an_idle_tick_sends_nothing(app):
@@ -395,6 +534,143 @@ def test_callbacks_in_any_order_leave_the_last_gui_value_applied(app):
     np.testing.assert_allclose(
         app.sim.obstacles.velocities[app.selected_obstacle], g.obs_velocity.value
     )
+
+
+def test_two_clients_editing_one_obstacle_at_once_end_in_one_state_they_both_show(app):
+    """Two websocket clients send crossing edits; the server, the scene and both agree."""
+    import random
+
+    from vompc_edu.viewer import ViewerLoop
+    from vompc_edu.viewer.client import HeadlessClient
+
+    g = app.gui
+    j = app.selected_obstacle
+    gizmo = f"/obstacles/{j}"
+    loop = ViewerLoop(app)
+    loop.start()
+    clients = [HeadlessClient(app.server.get_port()) for _ in range(2)]
+    try:
+        assert clients[0].wait_for(lambda: len(app.server.get_clients()) == 2)
+        for c in clients:  # each has the panel as the server sent it
+            assert c.wait_for(lambda c=c: c.value(g.obs_velocity) is not None)
+        barrier = threading.Barrier(2)
+        sent: dict[str, list] = {"velocity": [], "radius": [], "tau": [], "position": []}
+
+        def edit(c: HeadlessClient, sign: float, seed: int) -> None:
+            rng = random.Random(seed)
+            barrier.wait()
+            for k in range(1, 25):
+                v = (round(sign * 0.01 * k, 4), round(-sign * 0.02 * k, 4))
+                r = round(0.3 + 0.01 * k + (0.005 if sign > 0 else 0.0), 4)
+                tau = round(2.0 + 0.1 * k + (0.05 if sign > 0 else 0.0), 4)
+                p = (round(1.0 + sign * 0.05 * k, 4), round(-6.0 - 0.03 * k, 4), 0.0)
+                c.set_value(g.obs_velocity, v)
+                c.set_value(g.obs_radius, r)
+                c.set_value(g.tau, tau)
+                c.drag(gizmo, [(p[0] - 0.1, p[1], 0.0), p])
+                sent["velocity"].append(v)
+                sent["radius"].append(r)
+                sent["tau"].append(tau)
+                sent["position"].append(p[:2])
+                if rng.random() < 0.3:
+                    threading.Event().wait(rng.uniform(0.0, 0.004))
+
+        threads = [
+            threading.Thread(target=edit, args=(c, s, n))
+            for n, (c, s) in enumerate(zip(clients, (1.0, -1.0), strict=True))
+        ]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        # a last round whose edits cross on the wire: the second client sends its edit
+        # after the server has echoed the first one's, before it reads that echo; viser's
+        # echo alone then leaves it showing the first client's value
+        a, b = clients
+        b.pause_reading()
+        try:
+            for n, c in enumerate((a, b)):
+                v = (0.05 * (n + 1), -0.05)
+                r, tau, p = 0.4 + 0.05 * n, 3.0 + 0.5 * n, (0.5 + n, -7.0, 0.0)
+                c.set_value(g.obs_velocity, v)
+                c.set_value(g.obs_radius, r)
+                c.set_value(g.tau, tau)
+                c.drag(gizmo, [p])
+                sent["velocity"].append(v)
+                sent["radius"].append(r)
+                sent["tau"].append(tau)
+                sent["position"].append(p[:2])
+                if c is a:  # the first client's edits are in and echoed before b sends
+                    assert a.wait_for(
+                        lambda v=v, r=r, tau=tau: g.obs_velocity.value == v
+                        and g.obs_radius.value == r
+                        and g.tau.value == tau
+                    )
+                    threading.Event().wait(0.1)
+        finally:
+            b.resume_reading()
+
+        def state():
+            with app.lock:
+                obs = app.sim.obstacles
+                return {
+                    "velocity": tuple(obs.velocities[j]),
+                    "radius": float(obs.radii[j]),
+                    "tau": float(app.sim.settings.tau),
+                    "position": tuple(obs.positions[j]),
+                    "gui": (g.obs_velocity.value, g.obs_radius.value, g.tau.value),
+                    "gizmo": tuple(app.scene.nodes.nodes[gizmo].position[:2]),
+                    "drawn": tuple(app.scene.last_drawn[gizmo]),
+                    "busy": app.busy or bool(app._fields or app._drags or app._actions),
+                }
+
+        def agreed() -> bool:
+            s = state()
+            if s["busy"]:
+                return False
+            for c in clients:
+                shown = (c.value(g.obs_velocity), c.value(g.obs_radius), c.value(g.tau))
+                pos = c.positions.get(gizmo)
+                if shown[0] is None or pos is None:
+                    return False
+                if not np.allclose(shown[0], s["velocity"]) or shown[1:] != (
+                    s["radius"],
+                    s["tau"],
+                ):
+                    return False
+                if not np.allclose(pos[:2], s["position"]):
+                    return False
+            return True
+
+        assert clients[0].wait_for(agreed, timeout=20.0), (state(), [c.values for c in clients])
+        s = state()
+        # one state: the simulation, the GUI fields, the gizmo and the drawn scene agree
+        np.testing.assert_allclose(s["gui"][0], s["velocity"])
+        assert s["gui"][1:] == (s["radius"], s["tau"])
+        np.testing.assert_allclose(s["gizmo"], s["position"])
+        np.testing.assert_allclose(s["drawn"], s["position"])
+        # ... it is one of the values sent (the last to arrive wins) ...
+        assert s["velocity"] in sent["velocity"]
+        assert s["radius"] in sent["radius"]
+        assert s["tau"] in sent["tau"]
+        assert any(np.allclose(s["position"], p) for p in sent["position"])
+        # ... and the drawn overlays were solved for it: p_rel = p_b - p_a at step 0
+        with app.lock:
+            for r, res in enumerate(app.results):
+                hp = res.halfplanes
+                m = hp.sources.index(("obstacle", j))
+                p_a = app.sim.model.position(app.sim.states[r])
+                np.testing.assert_allclose(
+                    hp.relative_position[0, m], np.array(s["position"]) - p_a, atol=1e-12
+                )
+                assert hp.radius[m] == pytest.approx(app.sim.safety_radii[r] + s["radius"])
+                drawn = app.scene.last_drawn[f"/horizons/{r}"]
+                np.testing.assert_allclose(drawn, res.states[:, :2], atol=1e-12)
+        assert all(c.error is None for c in clients)
+    finally:
+        for c in clients:
+            c.close()
+        loop.stop()
 
 
 def test_gizmo_drag_moves_the_obstacle_and_the_browser_keeps_the_gizmo_while_held(app):

@@ -155,15 +155,16 @@ def _number(
         value, (int, float, np.floating, np.integer)
     ):
         raise Refused(f"{name} must be a number, got {value!r}")
-    value = float(value)
+    given, value = value, float(value)
     if not math.isfinite(value):
-        raise Refused(f"{name} must be finite, got {value!r}")
+        raise Refused(f"{name} must be finite, got {given!r}")
     if positive and value <= 0:
-        raise Refused(f"{name} must be positive, got {value!r}")
+        raise Refused(f"{name} must be positive, got {given!r}")
     if nonnegative and value < 0:
-        raise Refused(f"{name} must not be negative, got {value!r}")
+        raise Refused(f"{name} must not be negative, got {given!r}")
     if maximum is not None and abs(value) > maximum:
-        raise Refused(f"{name} must be at most {maximum:g} in size, got {value!r}")
+        bound = f"at most {maximum:g}" if positive or nonnegative else f"within ±{maximum:g}"
+        raise Refused(f"{name} must be {bound}, got {given!r}")
     return value
 
 

@@ -71,6 +71,8 @@ class HeadlessClient:
         """Bytes received."""
         self.error: BaseException | None = None
         """What ended the reading thread, if not a normal close."""
+        self._reading = threading.Event()
+        self._reading.set()
         self._ws = connect(
             f"ws://{host}:{int(port)}",
             subprotocols=[Subprotocol(f"viser-v{viser.__version__}")],
@@ -131,11 +133,23 @@ class HeadlessClient:
                     return False
                 self._changed.wait(min(left, 0.1))
 
+    def pause_reading(self) -> None:
+        """Leave received frames unread (as a busy browser tab would) until `resume_reading`.
+
+        Edits sent meanwhile cross the server's echo of other clients' edits on the wire.
+        """
+        self._reading.clear()
+
+    def resume_reading(self) -> None:
+        """Read the frames held since `pause_reading`, in order, and go on reading."""
+        self._reading.set()
+
     def _read(self) -> None:
         from websockets.exceptions import ConnectionClosed
 
         try:
             for raw in self._ws:
+                self._reading.wait()
                 if isinstance(raw, str):
                     continue
                 self._frame(raw)
@@ -167,6 +181,7 @@ class HeadlessClient:
     # ----------------------------------------------------------------------- closing
     def close(self) -> None:
         """Close the connection and wait for the reading thread."""
+        self._reading.set()
         self._ws.close()
         self._reader.join(5.0)
 

@@ -352,7 +352,9 @@ def test_every_input_field_of_the_gui_is_audited(app):
 
 
 def _raw_update(client, handle, value) -> None:
-    client.send({"type": "GuiUpdateMessage", "uuid": handle._impl.uuid, "updates": {"value": value}})
+    client.send(
+        {"type": "GuiUpdateMessage", "uuid": handle._impl.uuid, "updates": {"value": value}}
+    )
 
 
 def test_values_of_a_wrong_type_from_a_client_change_nothing_and_the_sender_sees_the_kept_one(
@@ -602,9 +604,11 @@ def test_two_clients_editing_one_obstacle_at_once_end_in_one_state_they_both_sho
                 sent["position"].append(p[:2])
                 if c is a:  # the first client's edits are in and echoed before b sends
                     assert a.wait_for(
-                        lambda v=v, r=r, tau=tau: g.obs_velocity.value == v
-                        and g.obs_radius.value == r
-                        and g.tau.value == tau
+                        lambda v=v, r=r, tau=tau: (
+                            g.obs_velocity.value == v
+                            and g.obs_radius.value == r
+                            and g.tau.value == tau
+                        )
                     )
                     threading.Event().wait(0.1)
         finally:
@@ -885,10 +889,10 @@ def _hold_solver(app, robot: int = 0):
     unit = app.sim.controllers[robot].solver
     original = unit.solve
 
-    def held(stage):
+    def held(stage, **budget):
         entered.set()
         assert gate.wait(30.0), "the test never released the solver"
-        return original(stage)
+        return original(stage, **budget)
 
     unit.solve = held
     return gate, entered

@@ -58,6 +58,7 @@ __all__ = [
     "list_scenarios",
     "load_scenario",
     "packaged_scenario_path",
+    "parse_toml_text",
     "scenario_from_dict",
     "scenario_from_toml",
 ]
@@ -1191,6 +1192,44 @@ def _toml_message(exc: Exception) -> str:
     return f"invalid TOML: {message}"
 
 
+def parse_toml_text(
+    text: str | bytes, source: str = "<upload>", error: type[ScenarioError] = ScenarioError
+) -> dict:
+    """The table of TOML text (str, or bytes that must be UTF-8) within `MAX_FILE_BYTES`.
+
+    Every way the text can be unreadable (not UTF-8, too large, not TOML, nested too
+    deeply, a number beyond Python's digit limit) raises `error(source, None, message)`
+    with one readable line; the study loader passes its own error class.
+    """
+    if isinstance(text, (bytes, bytearray, memoryview)):
+        raw = bytes(text)
+        if len(raw) > MAX_FILE_BYTES:
+            raise error(
+                source, None, f"file too large ({len(raw)} bytes, at most {MAX_FILE_BYTES})"
+            )
+        try:
+            text = raw.decode("utf-8-sig")
+        except UnicodeDecodeError as exc:
+            raise error(
+                source, None, f"not UTF-8 text (byte 0x{raw[exc.start]:02x} at offset {exc.start})"
+            ) from None
+    elif isinstance(text, str):
+        if len(text) > MAX_FILE_BYTES:
+            raise error(
+                source, None, f"text too large ({len(text)} characters, at most {MAX_FILE_BYTES})"
+            )
+    else:
+        raise error(source, None, f"expected TOML text (str or bytes), got {type(text).__name__}")
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise error(source, None, _toml_message(exc)) from None
+    except RecursionError:
+        raise error(source, None, "invalid TOML: nested too deeply") from None
+    except ValueError as exc:  # e.g. an integer literal beyond Python's digit limit
+        raise error(source, None, f"invalid TOML: {_error_text(exc)}") from None
+
+
 def scenario_from_toml(text: str | bytes, source: str = "<upload>") -> Scenario:
     """Parse and validate TOML text (str, or bytes that must be UTF-8).
 
@@ -1200,36 +1239,7 @@ def scenario_from_toml(text: str | bytes, source: str = "<upload>") -> Scenario:
         For text that is not UTF-8, too large, not valid TOML or not a valid scenario.
     """
     source = _one_line(source) or "<upload>"
-    if isinstance(text, (bytes, bytearray, memoryview)):
-        raw = bytes(text)
-        if len(raw) > MAX_FILE_BYTES:
-            raise ScenarioError(
-                source, None, f"file too large ({len(raw)} bytes, at most {MAX_FILE_BYTES})"
-            )
-        try:
-            text = raw.decode("utf-8-sig")
-        except UnicodeDecodeError as exc:
-            raise ScenarioError(
-                source, None, f"not UTF-8 text (byte 0x{raw[exc.start]:02x} at offset {exc.start})"
-            ) from None
-    elif isinstance(text, str):
-        if len(text) > MAX_FILE_BYTES:
-            raise ScenarioError(
-                source, None, f"text too large ({len(text)} characters, at most {MAX_FILE_BYTES})"
-            )
-    else:
-        raise ScenarioError(
-            source, None, f"expected TOML text (str or bytes), got {type(text).__name__}"
-        )
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(source, None, _toml_message(exc)) from None
-    except RecursionError:
-        raise ScenarioError(source, None, "invalid TOML: nested too deeply") from None
-    except ValueError as exc:  # e.g. an integer literal beyond Python's digit limit
-        raise ScenarioError(source, None, f"invalid TOML: {_error_text(exc)}") from None
-    return scenario_from_dict(data, source)
+    return scenario_from_dict(parse_toml_text(text, source), source)
 
 
 def _scenario_dir() -> Any:

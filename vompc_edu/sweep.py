@@ -58,6 +58,7 @@ from vompc_edu.scenario import (
     Scenario,
     ScenarioError,
     load_scenario,
+    parse_toml_text,
     scenario_from_dict,
 )
 from vompc_edu.settings import CostWeights, MPCSettings
@@ -665,29 +666,6 @@ def _read_spec_text(path: Path, source: str) -> bytes:
     return raw
 
 
-def _decode_spec_text(text: Any, source: str) -> str:
-    """The study's text from `str` or UTF-8 `bytes`, within `MAX_FILE_BYTES`."""
-    if isinstance(text, (bytes, bytearray, memoryview)):
-        raw = bytes(text)
-        if len(raw) > MAX_FILE_BYTES:
-            raise SweepSpecError(source, None, f"file too large (more than {MAX_FILE_BYTES} bytes)")
-        try:
-            return raw.decode("utf-8-sig")
-        except UnicodeDecodeError as exc:
-            raise SweepSpecError(
-                source, None, f"not UTF-8 text (byte 0x{raw[exc.start]:02x} at offset {exc.start})"
-            ) from None
-    if isinstance(text, str):
-        if len(text) > MAX_FILE_BYTES:
-            raise SweepSpecError(
-                source, None, f"text too large (more than {MAX_FILE_BYTES} characters)"
-            )
-        return text
-    raise SweepSpecError(
-        source, None, f"expected TOML text (str or bytes), got {type(text).__name__}"
-    )
-
-
 def _study_dir() -> Any:
     return resources.files(_STUDY_PACKAGE).joinpath(_STUDY_DIR)
 
@@ -762,15 +740,8 @@ def spec_from_toml(
         ``"source: field: reason"``.
     """
     source = _one_line(source) or "<spec>"
-    text = _decode_spec_text(text, source)
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise SweepSpecError(source, None, f"invalid TOML: {_one_line(exc)}") from None
-    except RecursionError:
-        raise SweepSpecError(source, None, "invalid TOML: nested too deeply") from None
-    except ValueError as exc:  # e.g. an integer literal beyond Python's digit limit
-        raise SweepSpecError(source, None, f"invalid TOML: {_one_line(exc)}") from None
+    data = parse_toml_text(text, source, SweepSpecError)
+    text = text if isinstance(text, str) else bytes(text).decode("utf-8-sig")
     try:
         return _spec_from_dict(data, source, text, directory)
     except SweepSpecError:

@@ -1,14 +1,16 @@
 """Metrics of a run on hand-made logs whose distances and collisions are known exactly.
 
 Oracles: closed-form distances of straight-line motions (the minimum falls on a sample
-instant by construction), and a brute-force double loop over samples, robots and
-obstacles on a random log.
+instant by construction, or between two samples where a fast obstacle passes through),
+a brute-force double loop over samples, robots and obstacles on a random log, and the
+closed-form closest approach of its straight-line motions over the whole run.
 """
 
 from __future__ import annotations
 
 import json
 import math
+from itertools import combinations
 
 import numpy as np
 import pytest
@@ -185,11 +187,47 @@ def test_an_obstacle_absent_at_first_counts_only_once_present():
     m = compute_metrics(log)
     # The robot passed x = 1 m at t = 1 s, when the obstacle was absent. Samples of period
     # k (times in (t_k, t_k+1]) use the obstacles recorded at step k, so the first sample
-    # that sees the obstacle is t = 2.2 s, at x = 2.2 m: 1.2 m away.
-    assert m.min_obstacle_distance[0, 0] == pytest.approx(1.2)
+    # that sees the obstacle is t = 2.2 s, at x = 2.2 m: 1.2 m away. The interval from
+    # t = 2 s to 2.2 s lies in period 2 too: it starts with the robot at x = 2 m when the
+    # obstacle appears, 1 m away, the closest it ever comes.
+    assert m.obstacle_distance[:, 0, 0].min() == pytest.approx(1.2)
+    assert m.min_obstacle_distance[0, 0] == pytest.approx(1.0)
     assert m.obstacle_collisions == 0
     assert np.all(np.isinf(m.obstacle_distance[: 2 * S + 1, 0, 0]))
     assert np.all(np.isfinite(m.obstacle_distance[2 * S + 1 :, 0, 0]))
+
+
+def test_an_obstacle_passing_through_between_two_samples_is_a_collision():
+    """A fast obstacle can cross a robot within one sample interval: at 10 m/s it moves
+    2 m between samples 0.2 s apart, from 1 m below a still robot to 1 m above it. No
+    sample is in contact; the closest approach of the straight segment between them is."""
+    log = make_log(
+        lambda t: np.array([[0.0, 0.0]]),
+        [(np.array([0.3, -21.0]), [0.0, 10.0], 0.35)],
+        radii=[0.15],
+    )
+    m = compute_metrics(log)
+    sampled = m.obstacle_distance[:, 0, 0]
+    assert sampled.min() == pytest.approx(math.hypot(0.3, 1.0))  # at t = 2.0 s and 2.2 s
+    assert m.collision_samples == 0  # no instant in contact
+    assert m.min_obstacle_distance[0, 0] == pytest.approx(0.3, abs=1e-12)  # at t = 2.1 s
+    assert m.min_obstacle_clearance[0, 0] == pytest.approx(0.3 - 0.5, abs=1e-12)
+    assert m.obstacle_collisions == 1
+
+
+def test_robots_passing_through_each_other_between_two_samples_collide():
+    """Two robots swapping sides at 5 m/s each: 1 m apart at one sample, 1 m apart the other
+    way at the next, side by side 0.05 m apart in between."""
+    log = make_log(
+        lambda t: np.array([[0.0, 10.0 * (t - 2.1)], [0.1, -10.0 * (t - 2.1)]]) / 2,
+        [],
+        radii=[0.15, 0.15],
+    )
+    m = compute_metrics(log)
+    assert m.robot_distance[:, 0, 1].min() == pytest.approx(math.hypot(0.05, 1.0))
+    assert m.collision_samples == 0
+    assert m.min_robot_distance == pytest.approx(0.05, abs=1e-12)
+    assert m.robot_collisions == 1
 
 
 def test_metrics_match_brute_force_on_a_random_log():
@@ -202,30 +240,46 @@ def test_metrics_match_brute_force_on_a_random_log():
     log = make_log(lambda t: p_rob + t * v_rob, obstacles, radii=radii)
     m = compute_metrics(log)
     ts = np.arange(K * S + 1) * DT / S
-    min_obs = np.full((n, n_obs), np.inf)
-    hit_obs = np.zeros((n, n_obs), dtype=bool)
-    min_rob, hit_rob, hit_samples = np.inf, set(), 0
+    sampled_obs = np.full((n, n_obs), np.inf)
+    sampled_rob, hit_samples = np.inf, 0
     for t in ts:
         any_hit = False
         for i in range(n):
             pi = p_rob[i] + t * v_rob[i]
             for j, (p0, v, rad) in enumerate(obstacles):
                 d = float(np.hypot(*(pi - (p0 + t * np.asarray(v)))))
-                min_obs[i, j] = min(min_obs[i, j], d)
-                if d < radii[i] + rad:
-                    hit_obs[i, j] = any_hit = True
+                sampled_obs[i, j] = min(sampled_obs[i, j], d)
+                any_hit |= d < radii[i] + rad
             for k in range(i + 1, n):
                 d = float(np.hypot(*(pi - (p_rob[k] + t * v_rob[k]))))
-                min_rob = min(min_rob, d)
-                if d < radii[i] + radii[k]:
-                    hit_rob.add((i, k))
-                    any_hit = True
+                sampled_rob = min(sampled_rob, d)
+                any_hit |= d < radii[i] + radii[k]
         hit_samples += any_hit
-    assert np.allclose(m.min_obstacle_distance, min_obs, atol=1e-12)
-    assert m.min_robot_distance == pytest.approx(min_rob, abs=1e-12)
-    assert m.obstacle_collisions == int(hit_obs.sum())
-    assert m.robot_collisions == len(hit_rob)
+
+    def closest(p, v):
+        """Smallest |p + t v| over the run, t in [0, K DT]: every motion is a straight line."""
+        t = float(np.clip(-np.dot(p, v) / np.dot(v, v), 0.0, K * DT))
+        return float(np.hypot(*(p + t * v)))
+
+    min_obs = np.array(
+        [
+            [closest(p_rob[i] - p0, v_rob[i] - np.asarray(v)) for p0, v, _ in obstacles]
+            for i in range(n)
+        ]
+    )
+    pairs = {
+        (i, k): closest(p_rob[i] - p_rob[k], v_rob[i] - v_rob[k])
+        for i, k in combinations(range(n), 2)
+    }
+    assert np.allclose(m.obstacle_distance.min(axis=0), sampled_obs, atol=1e-12)
+    assert m.robot_distance.min() == pytest.approx(sampled_rob, abs=1e-12)
     assert m.collision_samples == hit_samples
+    assert np.allclose(m.min_obstacle_distance, min_obs, atol=1e-12)
+    assert np.any(min_obs < sampled_obs - 1e-4)  # some minima fall between samples
+    assert m.min_robot_distance == pytest.approx(min(pairs.values()), abs=1e-12)
+    contact = np.array(radii)[:, None] + np.array([rad for _, _, rad in obstacles])[None]
+    assert m.obstacle_collisions == int(np.count_nonzero(min_obs < contact))
+    assert m.robot_collisions == sum(d < radii[i] + radii[k] for (i, k), d in pairs.items())
     assert m.obstacle_collisions + m.robot_collisions > 0  # the draw is not trivial
 
 

@@ -18,6 +18,7 @@ pytest.importorskip("viser")
 
 from vompc_edu.backends import QPSolution, available_solvers
 from vompc_edu.cli import main as cli_main
+from vompc_edu.metrics import compute_metrics
 from vompc_edu.mpc import Obstacles
 from vompc_edu.scenario import ScenarioError, load_scenario, scenario_from_toml
 from vompc_edu.sim import SimLog, Simulation
@@ -841,6 +842,28 @@ def test_collision_readout_counts_pairs_in_contact_during_a_period(app):
     app.tick()
     assert "collisions so far: **1** pairs" in app.gui.readout.content
     assert "smallest clearance so far -" in app.gui.readout.content
+
+
+def test_collision_readout_counts_an_obstacle_crossing_a_robot_between_two_samples(app):
+    """At 10 m/s the obstacle moves 1 m per sample interval (0.1 s): it starts 1.5 m below
+    the robot and 0.3 m to its side, so no sample is in contact (0.58 m at the nearest
+    two) but it passes 0.3 m from the robot's centre in between (contact: 0.5 m)."""
+    g = app.gui
+    sim = app.sim
+    i = app.options.selected
+    g.obstacle.value = app.obstacle_names[0]
+    app.tick()
+    g.obs_velocity.value = (0.0, 10.0)
+    app.tick()
+    p = sim.model.position(sim.states[i])
+    app.move_obstacle(0, p + np.array([0.3, -1.5]))
+    app.tick()
+    app.request("step")
+    app.tick()
+    assert "collisions so far: **1** pairs" in app.gui.readout.content
+    m = compute_metrics(app.sim.log)
+    assert m.obstacle_collisions == 1
+    assert m.collision_samples == 0
 
 
 # ------------------------------------------------------------------- serving and security

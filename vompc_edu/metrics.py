@@ -3,8 +3,10 @@ r"""Metrics of a closed-loop run, computed from its `SimLog`.
 * tracking error $\|p_i(t) - (p_r(t) + d_i)\|$ [m] (the paper's Figs. 5 and 9);
 * formation error, the RMS over neighbours of $\|p_i - p_j - (d_i - d_j)\|$ [m] (eq. 5);
 * minimum centre distance to every obstacle and between robots [m] (Fig. 8), measured at
-  `SAMPLES_PER_PERIOD` instants per control period, and the clearance left after the sum
-  of the two **body** radii; a collision is a clearance below zero;
+  `SAMPLES_PER_PERIOD` instants per control period and between them (the closest approach
+  of the straight segment joining two samples, so that an obstacle crossing a robot
+  within one sample interval is seen), and the clearance left after the sum of the two
+  **body** radii; a collision is a clearance below zero;
 * the largest input component [N] against the bound (Figs. 6 and 10);
 * slack used by the soft OCA rows, solver statuses, fallbacks by kind, and solve times.
 """
@@ -36,27 +38,31 @@ class Metrics:
     """`(K+1, n)` [m]."""
     sample_times: np.ndarray = field(repr=False)
     obstacle_distance: np.ndarray = field(repr=False)
-    """`(samples, n, n_obs)` centre distances [m]."""
+    """`(samples, n, n_obs)` centre distances [m] at the sample instants."""
     robot_distance: np.ndarray = field(repr=False)
-    """`(samples, n, n)` centre distances [m] (diagonal inf)."""
+    """`(samples, n, n)` centre distances [m] at the sample instants (diagonal inf)."""
     final_tracking_error: np.ndarray
     """`(n,)` [m] at the end."""
     mean_tracking_error: np.ndarray
     """`(n,)` [m] over the whole run."""
     final_formation_error: np.ndarray
     min_obstacle_distance: np.ndarray
-    """`(n, n_obs)` [m]."""
+    """`(n, n_obs)` [m]: the smallest centre distance at the samples or between two of them
+    (`_closest_approach`), so it may lie below `obstacle_distance.min(axis=0)`."""
     min_obstacle_clearance: np.ndarray
     """`(n, n_obs)` distance minus the sum of body radii [m]."""
     min_robot_distance: float
-    """Smallest distance between two robots [m] (inf for one robot)."""
+    """Smallest distance between two robots [m], at the samples or between them (inf for
+    one robot)."""
     min_robot_clearance: float
     obstacle_collisions: int
-    """Robot-obstacle pairs that came closer than the sum of body radii."""
+    """Robot-obstacle pairs that came closer than the sum of body radii, at a sample or
+    between two."""
     robot_collisions: int
     """Robot-robot pairs that did."""
     collision_samples: int
-    """Samples at which any pair was in collision."""
+    """Sample instants at which any pair was in collision (a pass through contact between
+    two samples counts in the pairs above, not here)."""
     max_abs_input: float
     """Largest input component [N]."""
     input_bound: float
@@ -186,15 +192,21 @@ class Metrics:
         ]
 
 
-def _sampled_obstacles(a: dict[str, np.ndarray], samples: int, per_period: int) -> np.ndarray:
-    """Obstacle positions `(samples, n_obs, 2)` at the log's sample times.
+def _sampled_obstacles(
+    a: dict[str, np.ndarray], samples: int, per_period: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Obstacle positions `(samples, n_obs, 2)` at the log's sample times, and steps.
 
     Sample `j >= 1` lies in period `k = (j - 1) // S`, a fraction `((j - 1) % S + 1) / S`
-    of the way through it; obstacles move at constant velocity within a period.
+    of the way through it; obstacles move at constant velocity within a period. The steps
+    `(samples, n_obs, 2)` are each obstacle's displacement over the sample interval ending
+    at that sample (zero at sample 0). That interval lies in the same period, so it starts
+    at the position minus the step, even where an edit moved an obstacle between periods.
     """
     pos, vel = a["obstacle_positions"], a["obstacle_velocities"]
     if pos.ndim < 3 or pos.shape[1] == 0:
-        return np.zeros((samples, 0, 2))
+        empty = np.zeros((samples, 0, 2))
+        return empty, empty
     S = per_period
     j = np.arange(samples)
     k = np.minimum(np.where(j == 0, 0, (j - 1) // S), pos.shape[0] - 1)
@@ -202,7 +214,23 @@ def _sampled_obstacles(a: dict[str, np.ndarray], samples: int, per_period: int) 
     times = a["times"]
     period = np.diff(times) if times.size > 1 else np.zeros(1)
     period = np.concatenate([period, period[-1:]])[k]
-    return pos[k] + (frac * period)[:, None, None] * vel[k]
+    step = np.where(j == 0, 0.0, period / S)[:, None, None] * vel[k]
+    return pos[k] + (frac * period)[:, None, None] * vel[k], step
+
+
+def _closest_approach(start: np.ndarray, end: np.ndarray) -> np.ndarray:
+    """Smallest norm of `start + s (end - start)` over `s` in `[0, 1]`, shape `(...)`.
+
+    `start`, `end` `(..., 2)` are relative positions at two consecutive samples [m]; between
+    them both discs are taken to move in a straight line, exact for the obstacles and, over
+    one sample interval, close for the robots. NaN (an absent obstacle) gives inf.
+    """
+    d = end - start
+    dd = np.sum(d * d, axis=-1)
+    s = -np.sum(start * d, axis=-1) / np.where(dd > 0.0, dd, 1.0)
+    s = np.clip(s, 0.0, 1.0)
+    out = np.linalg.norm(start + s[..., None] * d, axis=-1)
+    return np.where(np.isnan(out), np.inf, out)
 
 
 def _attempt_failures(attempts: np.ndarray | None) -> dict[str, int]:
@@ -321,29 +349,41 @@ def compute_metrics(log) -> Metrics:
     samples = a["sample_positions"]
     n_samp = samples.shape[0]
     radii = np.asarray(meta.get("radii", np.zeros(n)), dtype=float)
-    obs = _sampled_obstacles(a, n_samp, int(meta.get("samples_per_period", 1)))
+    obs, obs_step = _sampled_obstacles(a, n_samp, int(meta.get("samples_per_period", 1)))
     obs_radii = a["obstacle_radii"]
     if obs.shape[1]:
-        d_obs = np.linalg.norm(samples[:, :, None, :] - obs[:, None, :, :], axis=3)
+        rel = samples[:, :, None, :] - obs[:, None, :, :]
+        d_obs = np.linalg.norm(rel, axis=3)
         d_obs = np.where(np.isnan(d_obs), np.inf, d_obs)
         r_obs = np.nanmax(obs_radii, axis=0) if obs_radii.ndim == 2 else obs_radii
+        contact_obs = radii[:, None] + r_obs[None, :]
         min_obs = d_obs.min(axis=0)
-        clearance = min_obs - (radii[:, None] + r_obs[None, :])
-        obs_hit = d_obs < (radii[None, :, None] + r_obs[None, None, :])
+        if n_samp > 1:
+            start = samples[:-1, :, None, :] - (obs[1:] - obs_step[1:])[:, None, :, :]
+            between = _closest_approach(start, rel[1:])
+            min_obs = np.minimum(min_obs, between.min(axis=0))
+        clearance = min_obs - contact_obs
+        obs_hit = d_obs < contact_obs[None]
+        obs_pairs = int(np.count_nonzero(min_obs < contact_obs))
     else:
         d_obs = np.zeros((n_samp, n, 0))
         min_obs = clearance = np.zeros((n, 0))
         obs_hit = np.zeros((n_samp, n, 0), dtype=bool)
-    d_rob = np.linalg.norm(samples[:, :, None, :] - samples[:, None, :, :], axis=3)
+        obs_pairs = 0
+    rel_rob = samples[:, :, None, :] - samples[:, None, :, :]
+    d_rob = np.linalg.norm(rel_rob, axis=3)
     d_rob[:, np.arange(n), np.arange(n)] = np.inf
-    rob_hit = d_rob < (radii[:, None] + radii[None, :])[None]
+    contact_rob = radii[:, None] + radii[None, :]
+    rob_hit = d_rob < contact_rob[None]
     iu = np.triu_indices(n, 1)
-    min_rob = float(d_rob.min()) if n > 1 else math.inf
-    min_rob_clear = (
-        float(np.min(d_rob[:, iu[0], iu[1]] - (radii[iu[0]] + radii[iu[1]])[None]))
-        if n > 1
-        else math.inf
-    )
+    min_rob_pair = d_rob[:, iu[0], iu[1]].min(axis=0) if n > 1 else np.zeros(0)
+    if n > 1 and n_samp > 1:
+        rel_pairs = rel_rob[:, iu[0], iu[1]]
+        min_rob_pair = np.minimum(
+            min_rob_pair, _closest_approach(rel_pairs[:-1], rel_pairs[1:]).min(axis=0)
+        )
+    min_rob = float(min_rob_pair.min()) if n > 1 else math.inf
+    min_rob_clear = float(np.min(min_rob_pair - contact_rob[iu])) if n > 1 else math.inf
     inputs = a["inputs"]
     bound = meta.get("input_bound", [math.inf])
     slack = a["slack"]
@@ -375,8 +415,8 @@ def compute_metrics(log) -> Metrics:
         min_obstacle_clearance=clearance,
         min_robot_distance=min_rob,
         min_robot_clearance=min_rob_clear,
-        obstacle_collisions=int(np.count_nonzero(obs_hit.any(axis=0))),
-        robot_collisions=int(np.count_nonzero(rob_hit.any(axis=0)[iu])),
+        obstacle_collisions=obs_pairs,
+        robot_collisions=int(np.count_nonzero(min_rob_pair < contact_rob[iu])),
         collision_samples=int(
             np.count_nonzero(obs_hit.any(axis=(1, 2)) | rob_hit.any(axis=(1, 2)))
         ),

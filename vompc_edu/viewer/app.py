@@ -43,6 +43,7 @@ from types import SimpleNamespace
 import numpy as np
 
 from vompc_edu.backends import UnknownSolverError, available_solvers, resolve_solver
+from vompc_edu.metrics import _closest_approach
 from vompc_edu.mpc import Obstacles
 from vompc_edu.scenario import (
     MAX_SPEED,
@@ -1646,23 +1647,29 @@ class ViewerApp:
         self._plots_dirty = False
 
     def _record_collisions(self, before: Obstacles) -> None:
-        """Add the pairs in contact during the last period (as `compute_metrics` counts)."""
+        """Add the pairs in contact during the last period (as `compute_metrics` counts).
+
+        In contact at one of its samples or between two of them, the sample that starts
+        the period included.
+        """
         rec = self.sim.log.records
         S = SAMPLES_PER_PERIOD
-        samples = np.asarray(rec["sample_positions"][-S:], dtype=float)
-        frac = (np.arange(1, S + 1) / S)[:, None, None]
+        samples = np.asarray(rec["sample_positions"][-S - 1 :], dtype=float)
+        frac = (np.arange(0, S + 1) / S)[:, None, None]
         obs = before.positions[None] + frac * self.sim.dt * before.velocities[None]
         radii = self.sim.radii
         names = self._names_at[-2] if len(self._names_at) >= 2 else tuple(self._obstacle_names)
         if len(before):
-            d = np.linalg.norm(samples[:, :, None, :] - obs[:, None, :, :], axis=3)
+            rel = samples[:, :, None, :] - obs[:, None, :, :]
+            d = _closest_approach(rel[:-1], rel[1:])
             hit = (d < radii[None, :, None] + before.radii[None, None, :]).any(axis=0)
             for i, j in zip(*np.nonzero(hit), strict=True):
                 label = names[j] if j < len(names) else str(j)
                 self._collided.add(("obstacle", int(i), label))
         n = self.sim.n_robots
         if n > 1:
-            d = np.linalg.norm(samples[:, :, None, :] - samples[:, None, :, :], axis=3)
+            rel = samples[:, :, None, :] - samples[:, None, :, :]
+            d = _closest_approach(rel[:-1], rel[1:])
             hit = (d < (radii[:, None] + radii[None, :])[None]).any(axis=0)
             for i, j in zip(*np.nonzero(np.triu(hit, 1)), strict=True):
                 self._collided.add(("robot", int(i), str(int(j))))

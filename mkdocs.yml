@@ -79,6 +79,7 @@ nav:
   - Paper to code: paper-to-code.md
   - Scenario file format: scenario-format.md
   - Solvers and backends: solvers.md
+  - Robustness: robustness.md
   - Benchmarks: benchmarks.md
   - Sweeps and Monte Carlo studies: sweeps.md
   - Reproducing the paper: reproducing.md

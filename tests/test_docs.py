@@ -96,6 +96,15 @@ def test_page_names_real_objects(page):
         resolve(name)
 
 
+def test_robustness_page_names_real_tests():
+    """Every `file::test` the robustness page cites is a test function of that file."""
+    cited = set(re.findall(r"`(test_\w+\.py)::(test_\w+)`", (DOCS / "robustness.md").read_text()))
+    assert len(cited) > 40
+    for file, name in sorted(cited):
+        source = (ROOT / "tests" / file).read_text()
+        assert re.search(rf"^def {name}\(", source, flags=re.M), f"{file}::{name}"
+
+
 def test_paper_to_code_map_covers_every_equation_and_algorithm_line():
     text = (DOCS / "paper-to-code.md").read_text()
     equations, algorithm = text.split("## Algorithm 1")

@@ -586,34 +586,6 @@ def test_two_clients_editing_one_obstacle_at_once_end_in_one_state_they_both_sho
             t.start()
         for t in threads:
             t.join()
-        # a last round whose edits cross on the wire: the second client sends its edit
-        # after the server has echoed the first one's, before it reads that echo; viser's
-        # echo alone then leaves it showing the first client's value
-        a, b = clients
-        b.pause_reading()
-        try:
-            for n, c in enumerate((a, b)):
-                v = (0.05 * (n + 1), -0.05)
-                r, tau, p = 0.4 + 0.05 * n, 3.0 + 0.5 * n, (0.5 + n, -7.0, 0.0)
-                c.set_value(g.obs_velocity, v)
-                c.set_value(g.obs_radius, r)
-                c.set_value(g.tau, tau)
-                c.drag(gizmo, [p])
-                sent["velocity"].append(v)
-                sent["radius"].append(r)
-                sent["tau"].append(tau)
-                sent["position"].append(p[:2])
-                if c is a:  # the first client's edits are in and echoed before b sends
-                    assert a.wait_for(
-                        lambda v=v, r=r, tau=tau: (
-                            g.obs_velocity.value == v
-                            and g.obs_radius.value == r
-                            and g.tau.value == tau
-                        )
-                    )
-                    threading.Event().wait(0.1)
-        finally:
-            b.resume_reading()
 
         def state():
             with app.lock:
@@ -646,6 +618,38 @@ def test_two_clients_editing_one_obstacle_at_once_end_in_one_state_they_both_sho
                 if not np.allclose(pos[:2], s["position"]):
                     return False
             return True
+
+        # the crossing edits end in one state both clients show; the last round starts from
+        # there, so the frames the paused client leaves unread are that round's only
+        assert clients[0].wait_for(agreed, timeout=20.0), (state(), [c.values for c in clients])
+        # a last round whose edits cross on the wire: the second client sends its edit
+        # after the server has echoed the first one's, before it reads that echo; viser's
+        # echo alone then leaves it showing the first client's value
+        a, b = clients
+        b.pause_reading()
+        try:
+            for n, c in enumerate((a, b)):
+                v = (0.05 * (n + 1), -0.05)
+                r, tau, p = 0.4 + 0.05 * n, 3.0 + 0.5 * n, (0.5 + n, -7.0, 0.0)
+                c.set_value(g.obs_velocity, v)
+                c.set_value(g.obs_radius, r)
+                c.set_value(g.tau, tau)
+                c.drag(gizmo, [p])
+                sent["velocity"].append(v)
+                sent["radius"].append(r)
+                sent["tau"].append(tau)
+                sent["position"].append(p[:2])
+                if c is a:  # the first client's edits are in and echoed before b sends
+                    assert a.wait_for(
+                        lambda v=v, r=r, tau=tau: (
+                            g.obs_velocity.value == v
+                            and g.obs_radius.value == r
+                            and g.tau.value == tau
+                        )
+                    ), (g.obs_velocity.value, g.obs_radius.value, g.tau.value, v, r, tau)
+                    threading.Event().wait(0.1)
+        finally:
+            b.resume_reading()
 
         assert clients[0].wait_for(agreed, timeout=20.0), (state(), [c.values for c in clients])
         s = state()
@@ -1040,3 +1044,22 @@ def test_a_late_scenario_load_keeps_the_session_until_it_is_ready(app, monkeypat
     assert app.wait_idle(30.0)
     assert app.scenario.name == "head_on"
     assert app.message == ""
+
+
+def test_a_client_value_not_yet_queued_survives_a_redraw_of_the_editor(app):
+    """viser stores a client's value before it runs the field's callback; a redraw of the
+    obstacle editor in between must not write the frame's value over it."""
+    g = app.gui
+    j = app.selected_obstacle
+    radius = float(app.sim.obstacles.radii[j])
+    g.obs_radius._impl.value = radius + 0.25  # stored by viser, callback still to come
+    app.move_obstacle(j, app.sim.obstacles.positions[j] + 0.2)  # the editor is redrawn
+    app.tick()
+    assert g.obs_radius.value == pytest.approx(radius + 0.25)
+    app._on_field("obs_radius", None)  # the callback arrives
+    app.tick()
+    assert float(app.sim.obstacles.radii[j]) == pytest.approx(radius + 0.25)
+    # and once applied, the editor follows the simulation again
+    app.move_obstacle(j, app.sim.obstacles.positions[j] + 0.2)
+    app.tick()
+    assert g.obs_radius.value == pytest.approx(radius + 0.25)

@@ -310,6 +310,8 @@ class ViewerApp:
         self._actions: list[tuple] = []
         self._drags: dict[int, tuple[float, float]] = {}
         self._local = threading.local()
+        self._known_values: dict[int, object] = {}
+        """`id(handle)` -> the value the app last wrote to or applied from that GUI field."""
         self.options = ViewOptions()
         self.message = ""
         """The last refusal or error shown to the user ("" when none)."""
@@ -686,6 +688,17 @@ class ViewerApp:
                 setattr(handle, key, value)
         finally:
             self._local.writing = False
+            if "value" in props:
+                self._known_values[id(handle)] = handle.value
+
+    def _edited_since_known(self, handle) -> bool:
+        """Whether a client has set `handle` since the app last wrote or applied it.
+
+        viser stores a client's value before it calls the field's callback, so an edit can
+        be in the handle and not yet queued; writing over it would lose it.
+        """
+        known = self._known_values.get(id(handle), handle.value)
+        return not _same_value(handle.value, known)
 
     def _show_message(self, text: str) -> None:
         self.message = text
@@ -856,12 +869,16 @@ class ViewerApp:
             pending = set(self._fields)
         p = frame.obstacle_positions[j]
         v = frame.obstacle_velocities[j]
-        if "obs_position" not in pending:
-            self._write(g.obs_position, value=(round(float(p[0]), 4), round(float(p[1]), 4)))
-        if "obs_velocity" not in pending:
-            self._write(g.obs_velocity, value=(round(float(v[0]), 4), round(float(v[1]), 4)))
-        if "obs_radius" not in pending:
-            self._write(g.obs_radius, value=round(float(frame.obstacle_radii[j]), 4))
+        shown = {
+            "obs_position": (round(float(p[0]), 4), round(float(p[1]), 4)),
+            "obs_velocity": (round(float(v[0]), 4), round(float(v[1]), 4)),
+            "obs_radius": round(float(frame.obstacle_radii[j]), 4),
+        }
+        for key, value in shown.items():
+            handle = getattr(g, key)
+            # a client's edit, queued or still on its way to the queue, is newer than the frame
+            if key not in pending and not self._edited_since_known(handle):
+                self._write(handle, value=value)
         self._editor_dirty = False
 
     # ================================================================= library work
@@ -1174,11 +1191,13 @@ class ViewerApp:
         Either way the value kept is sent to every browser (viser echoes an edit only to
         the clients other than its sender, so two senders could otherwise disagree).
         """
+        handle = getattr(self.gui, key)
         try:
             self._apply_field_value(key, client)
         finally:
+            self._known_values[id(handle)] = handle.value
             if client is not None:
-                _resend_value(getattr(self.gui, key))
+                _resend_value(handle)
 
     def _apply_field_value(self, key: str, client) -> None:
         g = self.gui

@@ -31,20 +31,13 @@ from vompc_edu.viewer.drawing import (
 )
 
 SCENARIO = "paper_obstacles"
+"""The scenario of the `app` fixture (tests/conftest.py)."""
 
 
 @pytest.fixture(scope="module")
 def server():
     srv = make_server("127.0.0.1", 0)
     yield srv
-    srv.stop()
-
-
-@pytest.fixture
-def app():
-    srv = make_server("127.0.0.1", 0)
-    application = ViewerApp(srv, SCENARIO)
-    yield application
     srv.stop()
 
 

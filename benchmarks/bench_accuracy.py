@@ -215,6 +215,7 @@ class CasadiNMPC:
             fallback="none",
             halfplanes=halfplanes,
             slack=slack.max(axis=0),
+            slack_first=slack[0].copy(),
             objective=float(out["f"]),
             solve_time=solve,
             build_time=build,

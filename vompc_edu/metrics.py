@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["Metrics", "compute_metrics"]
+__all__ = ["Metrics", "closest_approach", "compute_metrics"]
 
 
 @dataclass
@@ -48,7 +48,7 @@ class Metrics:
     final_formation_error: np.ndarray
     min_obstacle_distance: np.ndarray
     """`(n, n_obs)` [m]: the smallest centre distance at the samples or between two of them
-    (`_closest_approach`), so it may lie below `obstacle_distance.min(axis=0)`."""
+    (`closest_approach`), so it may lie below `obstacle_distance.min(axis=0)`."""
     min_obstacle_clearance: np.ndarray
     """`(n, n_obs)` distance minus the sum of body radii [m]."""
     min_robot_distance: float
@@ -218,7 +218,7 @@ def _sampled_obstacles(
     return pos[k] + (frac * period)[:, None, None] * vel[k], step
 
 
-def _closest_approach(start: np.ndarray, end: np.ndarray) -> np.ndarray:
+def closest_approach(start: np.ndarray, end: np.ndarray) -> np.ndarray:
     """Smallest norm of `start + s (end - start)` over `s` in `[0, 1]`, shape `(...)`.
 
     `start`, `end` `(..., 2)` are relative positions at two consecutive samples [m]; between
@@ -360,7 +360,7 @@ def compute_metrics(log) -> Metrics:
         min_obs = d_obs.min(axis=0)
         if n_samp > 1:
             start = samples[:-1, :, None, :] - (obs[1:] - obs_step[1:])[:, None, :, :]
-            between = _closest_approach(start, rel[1:])
+            between = closest_approach(start, rel[1:])
             min_obs = np.minimum(min_obs, between.min(axis=0))
         clearance = min_obs - contact_obs
         obs_hit = d_obs < contact_obs[None]
@@ -380,7 +380,7 @@ def compute_metrics(log) -> Metrics:
     if n > 1 and n_samp > 1:
         rel_pairs = rel_rob[:, iu[0], iu[1]]
         min_rob_pair = np.minimum(
-            min_rob_pair, _closest_approach(rel_pairs[:-1], rel_pairs[1:]).min(axis=0)
+            min_rob_pair, closest_approach(rel_pairs[:-1], rel_pairs[1:]).min(axis=0)
         )
     min_rob = float(min_rob_pair.min()) if n > 1 else math.inf
     min_rob_clear = float(np.min(min_rob_pair - contact_rob[iu])) if n > 1 else math.inf

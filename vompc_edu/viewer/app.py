@@ -38,12 +38,13 @@ import math
 import queue
 import threading
 import time
+import warnings
 from types import SimpleNamespace
 
 import numpy as np
 
 from vompc_edu.backends import UnknownSolverError, available_solvers, resolve_solver
-from vompc_edu.metrics import _closest_approach
+from vompc_edu.metrics import closest_approach
 from vompc_edu.mpc import Obstacles
 from vompc_edu.scenario import (
     MAX_SPEED,
@@ -628,8 +629,13 @@ class ViewerApp:
 
     def _on_client_connect(self, client) -> None:
         position, look_at = self.camera_pose(client)
-        client.camera.position = position
-        client.camera.look_at = look_at
+        if client.client_id not in self.server.get_clients():
+            return  # gone again before its camera could be set (a tab opened and closed)
+        with warnings.catch_warnings():
+            # it may still leave between the check and the message: viser then drops it
+            warnings.filterwarnings("ignore", "Queued a .* on a closed connection")
+            client.camera.position = position
+            client.camera.look_at = look_at
 
     def camera_pose(
         self, client=None, bounds: tuple[float, float, float, float] | None = None
@@ -698,7 +704,7 @@ class ViewerApp:
         be in the handle and not yet queued; writing over it would lose it.
         """
         known = self._known_values.get(id(handle), handle.value)
-        return not _same_value(handle.value, known)
+        return not _same_value(handle.value, known, nan_equal=True)
 
     def _show_message(self, text: str) -> None:
         self.message = text
@@ -1680,7 +1686,7 @@ class ViewerApp:
         names = self._names_at[-2] if len(self._names_at) >= 2 else tuple(self._obstacle_names)
         if len(before):
             rel = samples[:, :, None, :] - obs[:, None, :, :]
-            d = _closest_approach(rel[:-1], rel[1:])
+            d = closest_approach(rel[:-1], rel[1:])
             hit = (d < radii[None, :, None] + before.radii[None, None, :]).any(axis=0)
             for i, j in zip(*np.nonzero(hit), strict=True):
                 label = names[j] if j < len(names) else str(j)
@@ -1688,7 +1694,7 @@ class ViewerApp:
         n = self.sim.n_robots
         if n > 1:
             rel = samples[:, :, None, :] - samples[:, None, :, :]
-            d = _closest_approach(rel[:-1], rel[1:])
+            d = closest_approach(rel[:-1], rel[1:])
             hit = (d < (radii[:, None] + radii[None, :])[None]).any(axis=0)
             for i, j in zip(*np.nonzero(np.triu(hit, 1)), strict=True):
                 self._collided.add(("robot", int(i), str(int(j))))
@@ -1759,11 +1765,18 @@ def _clearances(frame: Frame) -> np.ndarray:
     )
 
 
-def _same_value(a, b) -> bool:
+def _same_value(a, b, nan_equal: bool = False) -> bool:
+    """Whether two GUI values are equal; NaN equals NaN only with `nan_equal`.
+
+    A write of a good value over a NaN must not be skipped; a NaN that is still the value
+    the app knows is no new edit.
+    """
     if isinstance(a, (tuple, list)) and isinstance(b, (tuple, list)):
-        return len(a) == len(b) and all(_same_value(x, y) for x, y in zip(a, b, strict=True))
+        return len(a) == len(b) and all(
+            _same_value(x, y, nan_equal) for x, y in zip(a, b, strict=True)
+        )
     if isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b):
-        return False
+        return nan_equal
     return type(a) is type(b) and a == b
 
 

@@ -641,10 +641,11 @@ def _cvxpy_unit(solver: str) -> type[QPSolver]:
 
 _DIRECT: dict[str, type[QPSolver]] = {u.name: u for u in (DaqpDirect, OsqpDirect, PiqpDirect)}
 
-AUTO_DENSE_INPUTS = 120
+AUTO_DENSE_INPUTS = 90
 """`"auto"` on the direct backend takes DAQP on the condensed form while the
 horizon has at most this many input variables `N nu` (its cost grows with their cube),
-PIQP on the sparse form beyond."""
+PIQP on the sparse form beyond. Measured on scenario 2 (ASR, 3 inputs): DAQP's median step
+is the faster at N = 30 (1.7 against 2.2 ms), PIQP's at N = 40 (2.8 against 3.2 ms)."""
 
 
 def available_solvers(backend: str = "direct") -> tuple[str, ...]:

@@ -519,9 +519,10 @@ def main(argv=None) -> int:
         else:
             module = __import__(f"benchmarks.bench_{name}", fromlist=["run"])
             out = module.run(args.quick)
-        out["wall"] = time.perf_counter() - t0
+        # a section's own "wall" entry (e.g. the closed loop's per-run wall times) is kept
+        out["section_wall"] = time.perf_counter() - t0
         results[name] = out
-        print(f"\n## {name} ({out['wall']:.1f} s)\n\n{out['text']}", flush=True)
+        print(f"\n## {name} ({out['section_wall']:.1f} s)\n\n{out['text']}", flush=True)
     results["wall"] = time.perf_counter() - start
     results["machine"]["load_average_end"] = machine_info()["load_average"]
     print(

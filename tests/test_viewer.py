@@ -1056,3 +1056,60 @@ def test_a_client_value_not_yet_queued_survives_a_redraw_of_the_editor(app):
     app.move_obstacle(j, app.sim.obstacles.positions[j] + 0.2)
     app.tick()
     assert g.obs_radius.value == pytest.approx(radius + 0.25)
+
+
+def _track_by_walking(app, name, first, k):
+    """Obstacle `name`'s trail over steps `first..k-1`, walked from scratch (the oracle)."""
+    rec = app.sim.log.records
+    pts, last = [], None
+    for step in range(first, k):
+        at = app._names_at[step]
+        if name not in at:
+            last = None
+            continue
+        j = at.index(name)
+        p = np.asarray(rec["obstacle_positions"][step][j], dtype=float)
+        v = np.asarray(rec["obstacle_velocities"][step][j], dtype=float)
+        follows = last is not None and np.hypot(*(p - last[0])) <= (
+            1.5 * np.hypot(*last[1]) * app.sim.dt + 1e-6
+        )
+        if not follows:
+            pts.append(np.full(2, np.nan))
+        pts.append(p)
+        last = (p, v)
+    return np.array(pts).reshape(-1, 2), last
+
+
+def test_obstacle_trails_kept_step_by_step_equal_the_trails_walked_again(app, monkeypatch):
+    from vompc_edu.viewer import app as app_module
+
+    monkeypatch.setattr(app_module, "TRAIL_STEPS", 12)  # the window slides within the test
+    checked = 0
+
+    def check():
+        nonlocal checked
+        k = app.sim.log.n_steps if app._view_k is None else app._view_k
+        first = max(0, k - app_module.TRAIL_STEPS)
+        for name in {*app._obstacle_names, *(n for at in app._names_at for n in at)}:
+            got, got_last = app._obstacle_track(name, first, k)
+            ref, ref_last = _track_by_walking(app, name, first, k)
+            np.testing.assert_array_equal(got, ref)
+            assert (got_last is None) == (ref_last is None)
+            checked += 1
+
+    for step in range(40):
+        if step == 5:
+            app.move_obstacle(0, app.sim.obstacles.positions[0] + 1.0)  # a break in its trail
+        if step == 10:
+            app.request("add_obstacle")
+        if step == 25:
+            app.request("remove_obstacle")
+        if step == 30:
+            app.request("scrub", 18)  # back in the recording: a shorter trail
+            app.tick()
+            check()
+            app.request("live")
+        app.request("step")
+        app.tick()
+        check()
+    assert checked > 80

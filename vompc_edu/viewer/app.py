@@ -32,6 +32,7 @@ sends the obstacle's pose to every client, so all of them end on the server's st
 
 from __future__ import annotations
 
+import bisect
 import contextlib
 import io
 import math
@@ -780,6 +781,7 @@ class ViewerApp:
         self._history: list[list[RobotOverlay]] = []
         self._log_serial = getattr(self, "_log_serial", 0) + 1
         self._trail_key: tuple | None = None
+        self._tracks: dict[str, dict] = {}
         self._series = _Series(sim.n_robots)
         self._collided: set[tuple[str, int, str]] = set()
         self._collision_counts: list[int] = [0]
@@ -1536,11 +1538,23 @@ class ViewerApp:
         return robot, obstacle
 
     def _obstacle_track(self, name: str, first: int, k: int):
-        """Positions of obstacle `name` at steps `first..k-1` and its last `(p, v)`."""
+        """Positions of obstacle `name` at steps `first..k-1` and its last `(p, v)`.
+
+        A NaN row breaks the track where the obstacle was absent or moved by an edit (and
+        before its first point). Recorded steps never change, so the track is kept per
+        obstacle and extended by the steps recorded since (while playing, one per step)
+        instead of walked again over the whole trail.
+        """
         rec = self.sim.log.records
-        pts: list[np.ndarray] = []
-        last = None
-        for step in range(first, k):
+        track = self._tracks.get(name)
+        if track is None or track["serial"] != self._log_serial or not (
+            track["first"] <= first and track["upto"] <= k
+        ):
+            track = {"serial": self._log_serial, "first": first, "upto": first, "last": None}
+            track["steps"], track["points"] = [], []
+            self._tracks[name] = track
+        steps, points, last = track["steps"], track["points"], track["last"]
+        for step in range(track["upto"], k):
             at = self._names_at[step]
             if name not in at:
                 last = None
@@ -1549,9 +1563,17 @@ class ViewerApp:
             p = np.asarray(rec["obstacle_positions"][step][j], dtype=float)
             v = np.asarray(rec["obstacle_velocities"][step][j], dtype=float)
             if not self._continues(last, p):
-                pts.append(np.full(2, np.nan))
-            pts.append(p)
+                steps.append(step)
+                points.append(np.full(2, np.nan))
+            steps.append(step)
+            points.append(p)
             last = (p, v)
+        track["upto"], track["last"] = k, last
+        drop = bisect.bisect_left(steps, first)
+        if drop:
+            del steps[:drop], points[:drop]
+            track["first"] = first
+        pts = points if not points or np.isnan(points[0][0]) else [np.full(2, np.nan), *points]
         return np.array(pts).reshape(-1, 2), last
 
     def _continues(self, last, p: np.ndarray) -> bool:

@@ -59,6 +59,7 @@ __all__ = [
     "load_scenario",
     "packaged_scenario_path",
     "parse_toml_text",
+    "read_toml_file",
     "scenario_from_dict",
     "scenario_from_toml",
 ]
@@ -1285,20 +1286,31 @@ def list_scenarios() -> list[tuple[str, str]]:
     return out
 
 
-def _read_file(path: Path, source: str) -> bytes:
+def read_toml_file(
+    path: Path,
+    source: str,
+    error: type[ScenarioError] = ScenarioError,
+    kind: str = "scenario file",
+) -> bytes:
+    """The bytes of a TOML file of at most `MAX_FILE_BYTES`, for `parse_toml_text`.
+
+    A missing, unreadable or too large file raises `error(source, None, message)` with one
+    readable line (`kind` names what a directory is not); the study loader passes its own
+    error class and kind.
+    """
     try:
         with path.open("rb") as handle:
             raw = handle.read(MAX_FILE_BYTES + 1)
     except FileNotFoundError:
-        raise ScenarioError(source, None, "no such file") from None
+        raise error(source, None, "no such file") from None
     except IsADirectoryError:
-        raise ScenarioError(source, None, "is a directory, not a scenario file") from None
+        raise error(source, None, f"is a directory, not a {kind}") from None
     except PermissionError:
-        raise ScenarioError(source, None, "permission denied") from None
+        raise error(source, None, "permission denied") from None
     except OSError as exc:
-        raise ScenarioError(source, None, f"cannot read ({exc.strerror or exc})") from None
+        raise error(source, None, f"cannot read ({exc.strerror or exc})") from None
     if len(raw) > MAX_FILE_BYTES:
-        raise ScenarioError(source, None, f"file too large (more than {MAX_FILE_BYTES} bytes)")
+        raise error(source, None, f"file too large (more than {MAX_FILE_BYTES} bytes)")
     return raw
 
 
@@ -1316,7 +1328,7 @@ def load_scenario(name_or_path: str | os.PathLike[str]) -> Scenario:
     """
     if isinstance(name_or_path, os.PathLike):
         path = Path(name_or_path)
-        return scenario_from_toml(_read_file(path, str(name_or_path)), str(name_or_path))
+        return scenario_from_toml(read_toml_file(path, str(name_or_path)), str(name_or_path))
     if not isinstance(name_or_path, str):
         raise ScenarioError(
             None,
@@ -1324,7 +1336,7 @@ def load_scenario(name_or_path: str | os.PathLike[str]) -> Scenario:
             f"expected a scenario name or path, got {type(name_or_path).__name__}",
         )
     if name_or_path.endswith(".toml") or "/" in name_or_path or os.sep in name_or_path:
-        return scenario_from_toml(_read_file(Path(name_or_path), name_or_path), name_or_path)
+        return scenario_from_toml(read_toml_file(Path(name_or_path), name_or_path), name_or_path)
     packaged_scenario_path(name_or_path)  # unknown names fail here, listing the known ones
     raw = _scenario_dir().joinpath(f"{name_or_path}.toml").read_bytes()
     return scenario_from_toml(raw, f"{name_or_path}.toml")

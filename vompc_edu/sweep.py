@@ -54,11 +54,11 @@ from typing import Any
 import numpy as np
 
 from vompc_edu.scenario import (
-    MAX_FILE_BYTES,
     Scenario,
     ScenarioError,
     load_scenario,
     parse_toml_text,
+    read_toml_file,
     scenario_from_dict,
 )
 from vompc_edu.settings import CostWeights, MPCSettings
@@ -653,19 +653,6 @@ def content_hash(task: Mapping[str, Any]) -> str:
     return hashlib.sha256(_canonical(description).encode()).hexdigest()
 
 
-def _read_spec_text(path: Path, source: str) -> bytes:
-    try:
-        with path.open("rb") as handle:
-            raw = handle.read(MAX_FILE_BYTES + 1)
-    except FileNotFoundError:
-        raise SweepSpecError(source, None, "no such file") from None
-    except IsADirectoryError:
-        raise SweepSpecError(source, None, "is a directory, not a study file") from None
-    except OSError as exc:
-        raise SweepSpecError(source, None, f"cannot read ({exc.strerror or exc})") from None
-    return raw
-
-
 def _study_dir() -> Any:
     return resources.files(_STUDY_PACKAGE).joinpath(_STUDY_DIR)
 
@@ -715,7 +702,7 @@ def load_spec(name_or_path: str | os.PathLike[str]) -> SweepSpec:
     else:
         path = packaged_study_path(text_path)
         source = path.name
-    text = _read_spec_text(path, source)
+    text = read_toml_file(path, source, SweepSpecError, "study file")
     return spec_from_toml(text, source, directory=path.parent)
 
 

@@ -779,3 +779,23 @@ def test_batched_validation_names_the_argument():
         TruncatedVO([3.0, 0.0], -1.0, 2.0)
     with pytest.raises(ValueError, match="p_rel"):
         TruncatedVO([np.nan, 0.0], 1.0, 2.0)
+
+
+def test_tie_sign_chooses_the_normal_only_where_every_direction_ties():
+    from vompc_edu.geometry import oca_rows
+
+    p, v = np.zeros((1, 2)), np.zeros((1, 2))
+    plus = oca_rows(p, v, p, v, 0.6, 5.0, 0.5, 0.5, tie=1.0)
+    minus = oca_rows(p, v, p, v, 0.6, 5.0, 0.5, 0.5, tie=-1.0)
+    np.testing.assert_array_equal(plus.outward, [[1.0, 0.0]])
+    np.testing.assert_array_equal(minus.outward, [[-1.0, 0.0]])
+    np.testing.assert_allclose(plus.offsets, minus.offsets)
+    # anywhere else the tie sign changes nothing
+    rng = np.random.default_rng(5)
+    pa, va, pb, vb = (rng.normal(size=(50, 2)) for _ in range(4))
+    a = oca_rows(pa, va, pb, vb, 0.6, 5.0, 0.5, 0.5, tie=1.0)
+    b = oca_rows(pa, va, pb, vb, 0.6, 5.0, 0.5, 0.5, tie=-np.ones(50))
+    np.testing.assert_array_equal(a.normals, b.normals)
+    np.testing.assert_array_equal(a.offsets, b.offsets)
+    with pytest.raises(ValueError, match="tie"):
+        oca_rows(p, v, p, v, 0.6, 5.0, 0.5, 0.5, tie=0.0)

@@ -398,3 +398,24 @@ def test_an_obstacle_at_ten_times_the_top_speed_too_close_to_avoid_is_reported()
     hit = np.flatnonzero(c.obstacle_contact[:, 0, 0])
     assert log.arrays()["sample_times"][hit[-1]] < 1.0
     assert np.max(m.final_tracking_error) < 0.01
+
+
+@pytest.mark.parametrize("controller", ["vompc", "orca"])
+def test_two_robots_at_one_point_at_rest_get_opposite_rows(controller):
+    """At one point with no relative velocity every escape direction is equally short; the
+    two robots of the pair break the tie in opposite directions, so their reciprocal rows
+    push them apart rather than the same way."""
+    scenario, _ = CASES["two_robots_at_one_point"]
+    sim = Simulation(scenario, controller)
+    results = sim.make_step()
+    together = [0, 2]
+    normals = {}
+    for i in together:
+        other = together[1 - together.index(i)]
+        hp = results[i].halfplanes
+        m = hp.sources.index(("robot", other))
+        np.testing.assert_array_equal(hp.relative_position[0, m], 0.0)
+        np.testing.assert_array_equal(hp.relative_velocity[0, m], 0.0)
+        normals[i] = hp.normals[0, m]
+    np.testing.assert_allclose(normals[0], -normals[2], atol=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(normals[0]), 1.0)

@@ -126,7 +126,10 @@ class ORCAController:
             return None
         p_b, v_b = np.concatenate(pb), np.concatenate(vb)
         radius, resp = np.concatenate(radius), np.concatenate(resp)
-        rows = oca_rows(p_a[None], v_a[None], p_b, v_b, radius, s.tau, s.dt, resp)
+        tie = np.array(
+            [1.0 if kind == "obstacle" or j > self.index else -1.0 for kind, j in sources]
+        )
+        rows = oca_rows(p_a[None], v_a[None], p_b, v_b, radius, s.tau, s.dt, resp, tie=tie)
         return {
             "normals": rows.normals[None],
             "offsets": rows.offsets[None],

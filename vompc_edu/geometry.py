@@ -169,6 +169,13 @@ def _check_radius(radius: ArrayLike) -> FloatArray | float:
     return r
 
 
+def _check_tie(tie: ArrayLike) -> FloatArray | float:
+    arr = _as_numbers("tie", tie)
+    if not np.all(np.abs(arr) == 1.0):
+        raise ValueError(f"tie must be +1 or -1, got {tie!r}")
+    return float(arr) if arr.ndim == 0 else arr
+
+
 def _check_responsibility(responsibility: ArrayLike) -> FloatArray | float:
     """Return ``responsibility`` (scalar or array), each entry in ``(0, 1]``."""
     if isinstance(responsibility, float | int) and not isinstance(responsibility, bool):
@@ -543,7 +550,7 @@ class EscapeRows(NamedTuple):
     inside: NDArray[np.bool_]
 
 
-def _escape_core(px, py, vx, vy, radius, inv_tau: float, inv_dt: float):
+def _escape_core(px, py, vx, vy, radius, inv_tau: float, inv_dt: float, tie=1.0):
     """Escape vectors of eq. (12) on component arrays (see ``escape_vector``).
 
     ``px, py`` (relative position [m]) and ``vx, vy`` (relative velocity [m/s]) are
@@ -551,7 +558,9 @@ def _escape_core(px, py, vx, vy, radius, inv_tau: float, inv_dt: float):
     array of shape ``S``. Returns the outward normal ``(nx, ny)``, the signed depth
     ``sep = n . u`` [m/s] (so ``u = sep * n``), int8 case codes and the inside flags,
     each of shape ``S``. Selection between branches uses ``np.copyto(..., where=...)``,
-    several times cheaper than ``np.where`` on small arrays.
+    several times cheaper than ``np.where`` on small arrays. ``tie`` (+1 or -1, a float or
+    an array of shape ``S``) is the sign of the x direction taken as the normal where the
+    centres coincide and the relative velocity vanishes.
     """
     dist2 = px * px + py * py
     r2 = radius * radius
@@ -574,14 +583,14 @@ def _escape_core(px, py, vx, vy, radius, inv_tau: float, inv_dt: float):
     sep_circle = radius * inv_t - wlen
     if w2.min() < _TINY_SQ:
         # v_rel at the cut-off centre: every boundary direction ties. Use -p_hat
-        # (escape away from the obstacle), or +x when the centres coincide too.
+        # (escape away from the obstacle), or tie * x when the centres coincide too.
         degenerate = w2 < _TINY_SQ
         safe = np.where(degenerate, 1.0, wlen)
         ncx = wx / safe
         ncy = wy / safe
         apart = dist2 >= _TINY_SQ
         pdist = np.where(apart, np.sqrt(dist2), 1.0)
-        np.copyto(ncx, np.where(apart, -px / pdist, 1.0), where=degenerate)
+        np.copyto(ncx, np.where(apart, -px / pdist, tie), where=degenerate)
         np.copyto(ncy, np.where(apart, -py / pdist, 0.0), where=degenerate)
     else:
         ncx = wx / wlen
@@ -877,6 +886,7 @@ def oca_rows(
     dt: float,
     responsibility: ArrayLike = 1.0,
     *,
+    tie: ArrayLike = 1.0,
     validate: bool = True,
 ) -> OCARows:
     """Batched OCA half-planes of eq. (13) on robot A's next velocity.
@@ -901,6 +911,11 @@ def oca_rows(
     responsibility : float or array_like, shape (...)
         Share of the escape vector A takes, in ``(0, 1]``: 1 for a non-cooperative
         obstacle (the paper), 0.5 for a reciprocal robot (ORCA).
+    tie : float or array_like, shape (...)
+        +1 or -1: the sign of the x direction taken as the normal when the centres
+        coincide and the relative velocity is zero, where every direction is equally
+        short. Give the two robots of a pair opposite signs, so their reciprocal rows push
+        them apart instead of the same way.
     validate : bool
         Check shapes, finiteness and ranges (default). Pass ``False`` only for inputs
         already validated by the caller.
@@ -917,6 +932,7 @@ def oca_rows(
         _validate_batch(p_a=pa, v_a=va, p_b=pb, v_b=vb)
         radius = _check_radius(radius)
         responsibility = _check_responsibility(responsibility)
+        tie = _check_tie(tie)
         tau = _check_positive_scalar("tau", tau)
         dt = _check_positive_scalar("dt", dt)
         _check_broadcast(
@@ -926,20 +942,22 @@ def oca_rows(
             v_b=vb.shape[:-1],
             radius=np.shape(radius),
             responsibility=np.shape(responsibility),
+            tie=np.shape(tie),
         )
     else:
         radius = _as_float_or_array(radius)
         responsibility = _as_float_or_array(responsibility)
-    (px, py, vx, vy), (r, resp), shape = _common_shape(
+        tie = _as_float_or_array(tie)
+    (px, py, vx, vy), (r, resp, tie), shape = _common_shape(
         [
             pb[..., 0] - pa[..., 0],
             pb[..., 1] - pa[..., 1],
             va[..., 0] - vb[..., 0],
             va[..., 1] - vb[..., 1],
         ],
-        [radius, responsibility],
+        [radius, responsibility, tie],
     )
-    nx, ny, sep, cases, inside = _escape_core(px, py, vx, vy, r, 1.0 / tau, 1.0 / dt)
+    nx, ny, sep, cases, inside = _escape_core(px, py, vx, vy, r, 1.0 / tau, 1.0 / dt, tie)
     # Allowed: n . (v - (v_a + resp u)) >= 0  <=>  (-n) . v <= -(n . v_a + resp n . u),
     # and n . u = sep.
     offsets = nx * va[..., 0]

@@ -585,7 +585,10 @@ class VOMPCController:
             radius[n_obs:] = team.radii[others]
             resp[n_obs:] = s.robot_responsibility
         radius += self.safety_radius
-        rows = oca_rows(p_a, v_a, p_b, v_b, radius, s.tau, dt, resp, validate=False)
+        tie = np.ones(used)
+        if n_rob:  # opposite for the two robots of a pair: coincident ones part, not drift
+            tie[n_obs:] = np.where(others > self.index, 1.0, -1.0)
+        rows = oca_rows(p_a, v_a, p_b, v_b, radius, s.tau, dt, resp, tie=tie, validate=False)
         normals, offsets = rows.normals, rows.offsets
         if s.passing_angle > 0:
             # turn each line counterclockwise about its boundary point v_a + r u

@@ -336,6 +336,8 @@ BAD_SPECS = [
     ),
     (SMALL.split("[encounters]")[0], "study.seeds"),
     (SMALL + "\n[robots]\n", "robots"),
+    ('"\\r" = 1\n' + SMALL, "'\\r'"),  # a key no one can see: quoted, not blank
+    ('"" = 1\n' + SMALL, "''"),
     ("[study\n", None),
 ]
 

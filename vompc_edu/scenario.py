@@ -55,6 +55,7 @@ __all__ = [
     "RobotSpec",
     "Scenario",
     "ScenarioError",
+    "field_path",
     "list_scenarios",
     "load_scenario",
     "packaged_scenario_path",
@@ -158,7 +159,11 @@ def _describe(value: Any) -> str:
     return f"a {type(value).__name__}"
 
 
-def _join(path: str, key: str) -> str:
+def field_path(path: str, key: str) -> str:
+    """`path.key` for an error message, the key quoted when it is not a plain name.
+
+    An empty, blank or control-character key is then still visible in the message.
+    """
     name = key if _NAME_RE.fullmatch(key) else repr(key)
     return f"{path}.{name}" if path else name
 
@@ -263,7 +268,7 @@ def _check_params(value: Any, name: str, depth: int = 0) -> None:
         for key, item in value.items():
             if not isinstance(key, str):
                 raise ValueError(f"{name} keys must be strings, got {key!r}")
-            _check_params(item, _join(name, key), depth + 1)
+            _check_params(item, field_path(name, key), depth + 1)
     elif isinstance(value, (list, tuple)):
         for k, item in enumerate(value):
             _check_params(item, f"{name}[{k}]", depth + 1)
@@ -838,12 +843,13 @@ class _Reader:
         for key in table:
             if key not in allowed:
                 hint = _closest(str(key), allowed)
+                where = field_path(path, str(key))
                 if hint:
-                    self.fail(_join(path, str(key)), f"unknown key, did you mean {hint!r}?")
-                self.fail(_join(path, str(key)), f"unknown key (allowed: {', '.join(allowed)})")
+                    self.fail(where, f"unknown key, did you mean {hint!r}?")
+                self.fail(where, f"unknown key (allowed: {', '.join(allowed)})")
         for key in required:
             if key not in table:
-                self.fail(_join(path, key), "missing required key")
+                self.fail(field_path(path, key), "missing required key")
 
     def array_of_tables(self, value: Any, path: str, limit: int) -> list[dict[str, Any]]:
         if not isinstance(value, (list, tuple)):

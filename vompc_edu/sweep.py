@@ -56,6 +56,7 @@ import numpy as np
 from vompc_edu.scenario import (
     Scenario,
     ScenarioError,
+    field_path,
     load_scenario,
     parse_toml_text,
     read_toml_file,
@@ -168,7 +169,7 @@ class _Reader:
 
     def keys(self, table: Mapping[str, Any], path: str, allowed: Sequence[str]) -> None:
         for key in table:
-            where = f"{path}.{key}" if path else str(key)
+            where = field_path(path, str(key))
             if key not in allowed:
                 hint = _closest(str(key), allowed)
                 if hint:

@@ -1,8 +1,21 @@
-"""Fixtures shared by the test modules of the viewer (test_viewer.py, test_viewer_soak.py)."""
+"""Shared test set-up: the Hypothesis profiles, and the viewer's `app` fixture.
+
+Hypothesis runs the `repeatable` profile by default: every run draws the same examples
+(derandomised), so a run of the suite is reproducible and a red run is the code's fault,
+not the draw's. The `explore` profile draws fresh examples each run, to look for new
+failures; a failure it finds goes into the suite as a fixed regression case::
+
+    pytest tests/test_fuzz.py tests/test_geometry.py --hypothesis-profile=explore
+"""
 
 from __future__ import annotations
 
 import pytest
+from hypothesis import settings
+
+settings.register_profile("repeatable", derandomize=True)
+settings.register_profile("explore", derandomize=False)
+settings.load_profile("repeatable")
 
 VIEWER_SCENARIO = "paper_obstacles"
 """The scenario of the `app` fixture."""

@@ -31,6 +31,7 @@ pytest.importorskip("viser")
 from test_viewer import BAD_VALUES, SCENARIO, _serves
 
 from vompc_edu.settings import CostWeights
+from vompc_edu.viewer import app as viewer_app
 from vompc_edu.viewer.app import FRAME_PERIOD
 from vompc_edu.viewer.client import HeadlessClient
 
@@ -76,17 +77,10 @@ and a client's reader being joined."""
 FDS_SLACK = 4
 """File descriptors beyond the warm-up's count at the end (a socket closing)."""
 
-VIEW_SWITCHES = (
-    "all_robots",
-    "show_robot_vo",
-    "show_vo",
-    "show_oca",
-    "show_later",
-    "show_unreachable",
-    "show_horizons",
-    "show_trails",
-)
-WEIGHTS = ("position", "velocity", "formation", "input", "slack")
+VIEW_SWITCHES = viewer_app._VIEW_FIELDS
+"""The view checkboxes the app creates."""
+WEIGHTS = viewer_app._WEIGHT_FIELDS
+"""The cost weights the GUI edits."""
 SOLVERS = ("auto", "piqp", "daqp")
 # how often each kind of edit is drawn (the bad values cycle through BAD_VALUES)
 EDIT_KINDS = {

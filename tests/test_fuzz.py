@@ -332,34 +332,29 @@ def report(name: str, outcomes: Counter) -> None:
 # ------------------------------------------------------------------------------- scenarios
 
 
-def fuzz_scenario_dicts(n: int) -> Counter:
+def fuzz(n: int, strategy, check) -> Counter:
+    """Run `check(raw_bytes, outcomes)` on `n` examples of `strategy` (bytes, or None for
+    data TOML cannot represent); return the outcome counts."""
     outcomes: Counter = Counter()
 
     @settings(max_examples=n, **FUZZ)
-    @given(mutated(SCENARIO_BASES))
-    def run(case):
-        _name, data, _done = case
-        raw = serialise(data)
+    @given(strategy)
+    def run(raw):
         if raw is None:
             outcomes["not representable in TOML"] += 1
             return
-        check_scenario_bytes(raw, outcomes)
+        check(raw, outcomes)
 
     run()
     return outcomes
+
+
+def fuzz_scenario_dicts(n: int) -> Counter:
+    return fuzz(n, mutated(SCENARIO_BASES).map(lambda c: serialise(c[1])), check_scenario_bytes)
 
 
 def fuzz_scenario_bytes(n: int) -> Counter:
-    outcomes: Counter = Counter()
-
-    @settings(max_examples=n, **FUZZ)
-    @given(broken_text(SCENARIO_BASES))
-    def run(case):
-        _name, raw, _kind = case
-        check_scenario_bytes(raw, outcomes)
-
-    run()
-    return outcomes
+    return fuzz(n, broken_text(SCENARIO_BASES).map(lambda c: c[1]), check_scenario_bytes)
 
 
 def test_mutated_scenarios_load_and_step_or_give_one_line_naming_the_field():
@@ -410,23 +405,11 @@ def check_study_bytes(raw: bytes, outcomes: Counter, directory: Path | None = No
 
 
 def fuzz_studies(n: int) -> Counter:
-    outcomes: Counter = Counter()
-
-    @settings(max_examples=n, **FUZZ)
-    @given(
-        st.one_of(
-            mutated(STUDY_BASES).map(lambda c: serialise(c[1])),
-            broken_text(STUDY_BASES).map(lambda c: c[1]),
-        )
+    strategy = st.one_of(
+        mutated(STUDY_BASES).map(lambda c: serialise(c[1])),
+        broken_text(STUDY_BASES).map(lambda c: c[1]),
     )
-    def run(raw):
-        if raw is None:
-            outcomes["not representable in TOML"] += 1
-            return
-        check_study_bytes(raw, outcomes)
-
-    run()
-    return outcomes
+    return fuzz(n, strategy, check_study_bytes)
 
 
 def test_mutated_studies_load_or_give_one_line_naming_the_field():

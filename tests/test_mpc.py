@@ -155,8 +155,31 @@ def test_first_step_linearises_around_the_zero_input_rollout(asr):
     assert np.array_equal(stage.x0, x0)
 
 
-def test_after_a_period_the_guess_is_the_shifted_plan(asr):
+def test_after_a_period_the_guess_is_the_shifted_inputs_rolled_out(asr):
     c = asr_controller(asr)
+    x0 = asr.make_state(*X0_ASR_ARGS)
+    first = c.make_step(x0, 0.0)
+    dt, N = c.settings.dt, c.settings.horizon
+    x1 = asr.step(x0, first.input, dt) + 1e-3  # the true state, slightly off the plan
+    stage = c.build_stage(x1, dt)
+    Ug = np.vstack([first.inputs[1:], first.inputs[-1:]])
+    # The nonlinear model driven by the shifted inputs from the measured state: the guess
+    # is dynamically consistent, so every defect c_k of the affine model closes exactly.
+    Xg = asr.rollout(x1, Ug, dt, c.substeps)[:N]
+    assert_linearised_around(asr, stage, Xg, Ug, dt, c.substeps)
+    assert np.allclose(
+        stage.c[:-1]
+        + np.einsum("kij,kj->ki", stage.A[:-1], Xg[:-1])
+        + np.einsum("kij,kj->ki", stage.B[:-1], Ug[:-1]),
+        Xg[1:],
+        atol=1e-10,
+    )
+    # The plan's own predicted states are not: they came from the previous affine model.
+    assert not np.allclose(Xg[1:], first.states[2:], atol=1e-6)
+
+
+def test_after_a_period_the_shifted_guess_is_the_shifted_plan(asr):
+    c = asr_controller(asr, guess="shifted")
     x0 = asr.make_state(*X0_ASR_ARGS)
     first = c.make_step(x0, 0.0)
     dt, N = c.settings.dt, c.settings.horizon

@@ -23,7 +23,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -41,6 +41,9 @@ __all__ = [
     "TeamPlan",
     "VOMPCController",
 ]
+
+LINE_SEARCH_STEPS = (1.0, 0.5, 0.25, 0.125)
+"""Step lengths the globalised iteration tries, longest first (`MPCSettings.line_search`)."""
 
 FALLBACK_KINDS = ("none", "backend", "shifted_plan", "brake")
 """What a step's input came from: the chosen solver, another solver, the previous plan
@@ -449,12 +452,16 @@ class VOMPCController:
         if self._plan_X is not None and self._plan_time is not None:
             lag = t - self._plan_time
             if abs(lag - dt) < 1e-9 * max(1.0, abs(t)) + 1e-12:
-                X = np.empty((N, self.model.nx))
-                X[0] = x0
-                X[1:] = self._plan_X[2:]
                 U = np.empty((N, self.model.nu))
                 U[:-1] = self._plan_U[1:]
                 U[-1] = self._plan_U[-1]
+                if self.settings.guess == "rollout":
+                    X = self._rollout_guess(x0, U)
+                    if X is not None:
+                        return X, U
+                X = np.empty((N, self.model.nx))
+                X[0] = x0
+                X[1:] = self._plan_X[2:]
                 return X, U
             if abs(lag) < 1e-12:
                 X = self._plan_X[:N].copy()
@@ -466,6 +473,13 @@ class VOMPCController:
         except ValueError as exc:  # RK4 diverges from a state far beyond the top speed
             raise ValueError(f"x0 cannot be integrated at dt = {dt:g} s: {exc}") from None
         return X, U
+
+    def _rollout_guess(self, x0: np.ndarray, U: np.ndarray) -> np.ndarray | None:
+        """States `(N, nx)` of the nonlinear model driven by `U` from `x0` (None: diverged)."""
+        X = self.model.rollout(x0, U, self.settings.dt, self.substeps, check=False)
+        if not np.all(np.isfinite(X)):
+            return None
+        return X[:-1]
 
     def _buffers(self) -> dict[str, np.ndarray]:
         """Per-structure work arrays of the stage (reused from step to step)."""
@@ -489,8 +503,12 @@ class VOMPCController:
             self._buffer_key = key
         return self._buffer
 
-    def _stage(self, x0, t, Xg, Ug, obstacles: Obstacles, team: TeamPlan | None):
-        """StageData of one linearisation; its arrays are work buffers (copy to keep)."""
+    def _stage(self, x0, t, Xg, Ug, obstacles: Obstacles, team: TeamPlan | None, rows=None):
+        """StageData of one linearisation; its arrays are work buffers (copy to keep).
+
+        `rows` (from `oca_rows_along`) keeps a previous iteration's half-planes; without
+        them they are built at the guess `Xg`.
+        """
         model, s = self.model, self.settings
         dt = s.dt
         buf = self._buffers()
@@ -514,7 +532,8 @@ class VOMPCController:
             targets += self._formation_shift
         G, h = buf["G"], buf["h"]
         t_vo = time.perf_counter()
-        rows = self.oca_rows_along(Xg, obstacles, team)
+        if rows is None:
+            rows = self.oca_rows_along(Xg, obstacles, team)
         self._vo_time = time.perf_counter() - t_vo
         used = 0 if rows is None else rows["normals"].shape[1]
         if used < buf.get("used", 0):  # sources removed since the last step: inert again
@@ -531,8 +550,63 @@ class VOMPCController:
                 + np.matmul(Gu, x_next[:, :, None])[:, :, 0]
                 - np.matmul(normals, w_next[:, :, None])[:, :, 0]
             )
+            first = min(s.vo_steps, s.horizon)
+            if first < s.horizon:
+                self._separation_rows(G, h, first, used, x_next, obstacles, team)
         stage = StageData(x0, A, B, c, C, e, reference, targets, G, h)
         return stage, rows
+
+    def separation_discs(
+        self, obstacles: Obstacles, team: TeamPlan | None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Every source's disc along the horizon, in the order of `oca_rows_along`.
+
+        Returns centres `(N, M, 2)` [m] at `t + k dt`, `k = 1..N` (obstacles at constant
+        velocity, robots from their broadcast plans), and combined radii `(M,)` [m] (the
+        other disc's body radius plus this robot's safety radius).
+        """
+        s = self.settings
+        N, dt = s.horizon, s.dt
+        n_obs = len(obstacles) if s.avoid_obstacles else 0
+        others = (
+            self._others(team.n_robots)
+            if s.avoid_robots and team is not None and team.n_robots > 1
+            else np.zeros(0, dtype=int)
+        )
+        used = n_obs + others.size
+        centres = np.empty((N, used, 2))
+        radius = np.empty(used)
+        if n_obs:
+            lead = dt * buf_steps0(N + 1)[1:]
+            centres[:, :n_obs] = (
+                obstacles.positions[None] + lead[:, None, None] * (obstacles.velocities[None])
+            )
+            radius[:n_obs] = obstacles.radii
+        if others.size:
+            centres[:, n_obs:] = team.positions[others, 1 : N + 1].transpose(1, 0, 2)
+            radius[n_obs:] = team.radii[others]
+        radius += self.safety_radius
+        return centres, radius
+
+    def _separation_rows(self, G, h, first, used, x_next, obstacles, team) -> None:
+        r"""Rows `first..N-1`: each source's disc, linearised at the guessed position.
+
+        The separation $\|p_{k+1} - o_{k+1}\| \ge r$ is replaced by its tangent half-plane
+        at the guess $\bar p_{k+1}$: $n^T p_{k+1} \ge n^T o_{k+1} + r$ with
+        $n = (\bar p_{k+1} - o_{k+1}) / \|\bar p_{k+1} - o_{k+1}\|$, a convex inner
+        approximation of the outside of the disc, exact at the guess (`separation_discs`).
+        """
+        centres, radius = self.separation_discs(obstacles, team)
+        o = centres[first:]
+        d = x_next[first:, None, :2] - o
+        dist = np.sqrt(np.sum(d * d, axis=-1))
+        tiny = dist < MIN_SCALE
+        dist[tiny] = 1.0
+        n = d / dist[..., None]
+        n[tiny] = (1.0, 0.0)  # a guess on the centre: any direction is a tangent
+        G[first:, :used, :] = 0.0
+        G[first:, :used, :2] = -n
+        h[first:, :used] = -(np.einsum("kmi,kmi->km", n, o) + radius[None])
 
     def _sources(self, obstacles: Obstacles, team: TeamPlan | None) -> list[tuple[str, int]]:
         s = self.settings
@@ -703,11 +777,14 @@ class VOMPCController:
         fallback = "none"
         iterations = 0
         rows = None
+        merit = discs = None
+        line_search_time = 0.0
         for iteration in range(s.max_iterations):
             if iteration and deadline is not None and time.perf_counter() >= deadline:
                 break  # no time for another linearisation: keep the last iteration's plan
             t0 = time.perf_counter()
-            stage, rows = self._stage(x0, t, Xg, Ug, obstacles, team)
+            keep = rows if iteration and s.freeze_rows else None
+            stage, rows = self._stage(x0, t, Xg, Ug, obstacles, team, keep)
             build_time += time.perf_counter() - t0
             vo_time += self._vo_time
             sol = self.solver.solve(stage, **budget())
@@ -729,10 +806,29 @@ class VOMPCController:
                         break
             if not sol.found:
                 break  # keep an earlier iteration's plan, if there is one
-            change = np.inf if solution is None else float(np.max(np.abs(sol.U - solution.U)))
+            globalised = s.line_search and s.max_iterations > 1 and s.guess == "rollout"
+            if globalised:
+                t_ls = time.perf_counter()
+                if merit is None:
+                    discs = self.separation_discs(obstacles, team)
+                    merit = self._merit(x0, Ug, stage, rows, discs)[0]
+                found, merit, step = self._line_search(x0, Ug, sol, merit, stage, rows, discs)
+                line_search_time += time.perf_counter() - t_ls
+                if found is None:  # no step towards this QP's plan lowers the merit
+                    if solution is None:  # the first QP's plan stands, as with one QP
+                        solution = sol
+                    break
+                sol, change = found, step
+            else:
+                change = (
+                    np.inf if solution is None else float(np.max(np.abs(sol.U - solution.U)))
+                )
             solution = sol
-            Xg, Ug = sol.X[:-1].copy(), sol.U.copy()
-            Xg[0] = x0
+            Ug = sol.U.copy()
+            Xg = self._rollout_guess(x0, Ug) if s.guess == "rollout" else None
+            if Xg is None:
+                Xg = sol.X[:-1].copy()
+                Xg[0] = x0
             if change < s.iteration_tol:
                 break
         if solution is not None:
@@ -774,9 +870,70 @@ class VOMPCController:
                 "vo_rows": vo_time,
                 "assemble": assemble_time,
                 "solve": solve_time,
+                "line_search": line_search_time,
                 "total": time.perf_counter() - t_start,
             },
         )
+
+    def _merit(self, x0, U, stage: StageData, rows, discs) -> tuple[float, np.ndarray]:
+        r"""Exact-penalty merit of the inputs `U`: `(value, states (N+1, nx))`.
+
+        The cost of `vompc_edu.settings` on the nonlinear rollout from `x0` (exact world
+        velocity), plus $\rho \sum e + \frac{\sigma}{2} \sum e^2$ over the excess
+        $e = \max(0, \cdot)$ of every avoidance row: the step's OCA half-planes on the
+        exact world velocity of steps `1..vo_steps`, and the exact separation
+        $r - \|p_k - o_k\|$ beyond. This is the function whose local minimum the
+        iterated QPs approach; the line search only accepts steps that lower it.
+        """
+        s, st = self.settings, self.structure
+        w, N = s.weights, s.horizon
+        X = self.model.rollout(x0, U, s.dt, self.substeps, check=False)
+        if not np.all(np.isfinite(X)):
+            return math.inf, X
+        x = X[1:]
+        p = x[:, :2]
+        v = self.model.world_velocity(x, check=False)
+        ref = stage.reference
+        stage_cost = w.position * np.sum((p - ref[:, :2]) ** 2, axis=-1) + w.velocity * np.sum(
+            (v - ref[:, 2:]) ** 2, axis=-1
+        )
+        stage_cost[-1] *= w.terminal
+        value = float(np.sum(stage_cost))
+        targets = stage.neighbour_targets
+        if targets.size:
+            value += w.formation * float(np.sum((p[:, None, :] - targets) ** 2))
+        value += w.regularisation * float(np.sum(st.regularisation * x * x))
+        value += w.input * float(np.sum(U * U))
+        if rows is not None:
+            first = min(s.vo_steps, N)
+            normals, offsets = rows["normals"], rows["offsets"]
+            vo = np.einsum("kmi,ki->km", normals[:first], v[:first]) - offsets[:first]
+            excess = np.maximum(vo, 0.0).ravel()
+            if first < N:
+                centres, radius = discs
+                gap = p[first:, None, :] - centres[first:]
+                sep = radius[None] - np.sqrt(np.sum(gap * gap, axis=-1))
+                excess = np.concatenate([excess, np.maximum(sep, 0.0).ravel()])
+            value += w.slack * float(np.sum(excess)) + 0.5 * w.slack_quadratic * float(
+                np.sum(excess * excess)
+            )
+        return value, X
+
+    def _line_search(self, x0, Ug, sol: QPSolution, merit: float, stage, rows, discs):
+        """Backtrack from the current inputs `Ug` towards the QP's plan `sol.U`.
+
+        Tries the steps `1, 1/2, 1/4, 1/8` and takes the first that lowers the merit
+        (`_merit`); returns `(solution, merit, largest input change [N])` with the plan's
+        states re-simulated by the nonlinear model, or `(None, merit, 0)` when none does.
+        """
+        direction = sol.U - Ug
+        for alpha in LINE_SEARCH_STEPS:
+            U = Ug + alpha * direction
+            value, X = self._merit(x0, U, stage, rows, discs)
+            if value < merit:
+                step = alpha * float(np.max(np.abs(direction)))
+                return replace(sol, U=U, X=X), value, step
+        return None, merit, 0.0
 
     def _emergency_plan(self, x0: np.ndarray, t: float):
         """The previous plan shifted by one step, while it has unused solved inputs; else brake.

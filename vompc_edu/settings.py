@@ -29,6 +29,7 @@ from vompc_edu.geometry import MAX_MAGNITUDE, MIN_SCALE
 __all__ = ["BACKEND_NAMES", "CostWeights", "MPCSettings"]
 
 BACKEND_NAMES = ("direct", "qpsolvers", "cvxpy")
+GUESS_KINDS = ("rollout", "shifted")
 _SOLVER_NAME = re.compile(r"[a-z][a-z0-9_]*")
 MAX_HORIZON = 1000
 """Largest accepted number of prediction steps."""
@@ -114,8 +115,25 @@ class MPCSettings:
     course to starboard) breaks the tie the same way for every robot. The turned line
     cuts a sliver of width about `angle |u|` off the VO near its boundary point, which
     the safety radius covers. 0 turns it off."""
+    guess: str = "rollout"
+    """Linearisation point of each QP: `"rollout"` drives the nonlinear model from the
+    measured state with the previous plan's inputs shifted by one step (and, when
+    iterating, with each new plan's inputs); `"shifted"` takes the previous plan's predicted
+    states shifted, with the measured state in front (docs/theory/successive-linearisation.md)."""
+    vo_steps: int = 1
+    """Horizon steps, from the first, that carry the OCA rows of eq. (13) (`N` or more: all,
+    as in the paper). Beyond them each obstacle and robot gets a position-space separation
+    row instead, linearised at the guessed position (`VOMPCController._separation_rows`)."""
     max_iterations: int = 1
     """QPs per control step: 1 is the real-time iteration; more iterate the linearisation."""
+    freeze_rows: bool = True
+    """Keep the OCA half-planes of a step's first linearisation through its later
+    iterations (only the dynamics and the world velocity are re-linearised), so that the
+    iterations solve one nonlinear program; `False` rebuilds them at every iterate."""
+    line_search: bool = True
+    """With `max_iterations > 1` (and the rollout guess), take each QP's plan only as far
+    as it lowers the exact-penalty merit of the nonlinear problem (backtracking from the
+    full step), and stop when no step does: a globalised SQP. `False` takes full steps."""
     iteration_tol: float = 1e-3
     """Stop iterating when the largest change of the planned input is below this [N]."""
     substeps: int = 0
@@ -147,6 +165,7 @@ class MPCSettings:
             ("max_iterations", 1, MAX_ITERATIONS),
             ("substeps", 0, MAX_ITERATIONS),
             ("halfplane_slots", 0, MAX_HALFPLANE_SLOTS),
+            ("vo_steps", 0, MAX_HORIZON),
         ):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < low:
@@ -154,7 +173,13 @@ class MPCSettings:
                 raise ValueError(f"{name} must be a {kind} integer, got {value!r}")
             if value > high:
                 raise ValueError(f"{name} must be at most {high}, got {value!r}")
-        for name in ("avoid_obstacles", "avoid_robots", "slack_per_row"):
+        for name in (
+            "avoid_obstacles",
+            "avoid_robots",
+            "slack_per_row",
+            "freeze_rows",
+            "line_search",
+        ):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be true or false, got {getattr(self, name)!r}")
         _check_positive("dt", self.dt)
@@ -184,6 +209,9 @@ class MPCSettings:
             raise ValueError(
                 f"solver must be a lower-case name (letters, digits, '_'), got {self.solver!r}"
             )
+        if self.guess not in GUESS_KINDS:
+            known = ", ".join(GUESS_KINDS)
+            raise ValueError(f"guess must be one of {known}, got {self.guess!r}")
         if self.backend not in BACKEND_NAMES:
             known = ", ".join(BACKEND_NAMES)
             raise ValueError(f"backend must be one of {known}, got {self.backend!r}")

@@ -15,6 +15,7 @@ import pytest
 from vompc_edu.cli import main
 from vompc_edu.report import make_report, speed_bins, summary_tables, wilson_interval
 from vompc_edu.scenario import load_scenario
+from vompc_edu.settings import MPCSettings
 from vompc_edu.sweep import (
     TIMING_COLUMNS,
     EncounterSpec,
@@ -558,3 +559,95 @@ def test_docs_show_the_packaged_encounters_study_verbatim():
     for image in ("encounters-collision_rate_vs_speed.png", "encounters-clearance_vs_speed.png"):
         assert f"(images/{image})" in docs
         assert (ROOT / "docs" / "images" / image).is_file()
+
+
+# ------------------------------------------------------------------------------ variants
+
+VARIANTS = SMALL.replace(
+    '[grid]\ncontroller = ["vompc", "orca", "mpc"]\n',
+    """[grid]
+encounters.speed = [[0.3, 0.5], [0.5, 0.7]]
+
+[variants.rows_everywhere]
+controller = "vompc"
+vo_steps = 20
+
+[variants.lone]
+controller = "vompc"
+weights.formation = 0.0
+
+[variants.reactive]
+controller = "orca"
+""",
+)
+
+
+def test_variants_expand_into_grid_points_with_their_own_values():
+    spec = spec_from_toml(VARIANTS, "v.toml")
+    assert [a.key for a in spec.grid] == ["variant", "encounters.speed"]
+    points = spec.grid_points()
+    assert len(points) == 3 * 2
+    by_name = {(p["variant"], tuple(p["encounters.speed"])): p for p in points}
+    assert by_name["rows_everywhere", (0.3, 0.5)]["vo_steps"] == 20
+    assert by_name["lone", (0.5, 0.7)]["weights.formation"] == 0.0
+    assert by_name["reactive", (0.3, 0.5)]["controller"] == "orca"
+    tasks = spec.tasks()
+    assert len(tasks) == spec.n_runs == 2 * 6
+    # each variant's scenario carries its settings, and a seed draws one encounter for all
+    from vompc_edu.scenario import scenario_from_toml
+
+    for t in tasks:
+        sc = scenario_from_toml(t["scenario"], "t")
+        want = t["values"]
+        assert sc.mpc.vo_steps == want.get("vo_steps", MPCSettings().vo_steps)
+        assert sc.mpc.weights.formation == want.get("weights.formation", 2.0)
+        assert t["controller"] == want["controller"]
+    first = [t for t in tasks if t["seed_index"] == 0 and t["values"]["encounters.speed"][0] == 0.3]
+    assert len({json.dumps(t["encounter"]) for t in first}) == 1
+
+
+@pytest.mark.parametrize(
+    ("text", "field"),
+    [
+        (VARIANTS.replace("vo_steps = 20", "vo_steps = -1"), "variants.rows_everywhere.vo_steps"),
+        (VARIANTS.replace("vo_steps = 20", "vo_stepz = 2"), "variants.rows_everywhere"),
+        (
+            VARIANTS.replace('controller = "orca"', 'controller = "orc"'),
+            "variants.reactive.controller",
+        ),
+        (
+            VARIANTS.replace("[variants.lone]", "[variants.lone]\nencounters.speed = [0.3, 0.4]"),
+            "variants.lone.encounters.speed",
+        ),
+    ],
+)
+def test_a_bad_variant_is_one_line_naming_its_field(text, field):
+    with pytest.raises(SweepSpecError) as err:
+        spec_from_toml(text, "v.toml").tasks()
+    assert f"v.toml: {field}" in str(err.value)
+    assert "\n" not in str(err.value)
+
+
+def test_report_compares_variants_and_pairs_them_with_orca_seed_by_seed():
+    rng = np.random.default_rng(3)
+    seeds = 30
+    rows = []
+    for variant, kind in (("a", "vompc"), ("b", "vompc"), ("ref", "orca")):
+        for k in range(seeds):
+            rows.append({"variant": variant, "controller": kind, "seed_index": k})
+    df = synthetic_results(rng, n=len(rows)).drop(columns=["controller", "horizon"])
+    df = pd.concat([df, pd.DataFrame(rows)], axis=1)
+    df["status"] = "ok"
+    tables = summary_tables(df)
+    assert set(tables["controllers"]["controller"]) == {"a", "b", "ref"}
+    paired = tables["paired"].set_index("controller")
+    assert set(paired.index) == {"a", "b"}
+    assert set(paired["reference"]) == {"ref"}
+    for v in ("a", "b"):
+        mine = df[df["variant"] == v].set_index("seed_index")["mean_tracking_error"]
+        ref = df[df["variant"] == "ref"].set_index("seed_index")["mean_tracking_error"]
+        assert paired.loc[v, "seeds"] == seeds
+        assert paired.loc[v, "tracks_better"] == pytest.approx(float((mine < ref).mean()))
+        assert paired.loc[v, "tracking_difference_median"] == pytest.approx((mine - ref).median())
+    # the variants' own setting columns are not reported as varied settings
+    assert not any(k.startswith("by_") for k in tables)

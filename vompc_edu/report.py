@@ -71,6 +71,24 @@ def wilson_interval(successes: int, n: int, z: float = _Z95) -> tuple[float, flo
     return (low, high)
 
 
+def _variants_as_controllers(df):
+    """With `[variants]`, each variant is reported where a controller would be.
+
+    The variant names take the `controller` column (the controller kind moves to
+    `controller_kind`), so every per-controller table and figure compares the variants.
+    """
+    if "variant" not in df or not df["variant"].notna().any() or "controller_kind" in df:
+        return df
+    return df.assign(controller_kind=df["controller"], controller=df["variant"].astype(str))
+
+
+def _variant_field(df, col: str) -> bool:
+    """Whether `col` is set by the variants: it varies between them but not within one."""
+    if "variant" not in df or "controller_kind" not in df:
+        return False
+    return bool(df.groupby("variant")[col].nunique(dropna=False).max() <= 1)
+
+
 def _controllers(df) -> list[str]:
     present = [str(c) for c in df["controller"].dropna().unique()]
     known = [c for c in CONTROLLER_LABELS if c in present]
@@ -132,7 +150,7 @@ def _numeric_axes(df) -> list[str]:
     for col in df.columns:
         if col in _NUMERIC_AXES_EXCLUDED:
             continue
-        if not (col in candidates or col.startswith("weights.")):
+        if not (col in candidates or col.startswith("weights.")) or _variant_field(df, col):
             continue
         values = df[col].dropna()
         if values.nunique() < 2:
@@ -152,7 +170,7 @@ def _categorical_axes(df) -> list[str]:
     candidates = {f.name for f in MPCSettings.__dataclass_fields__.values()}
     out = []
     for col in df.columns:
-        if col not in candidates or col in _numeric_axes(df):
+        if col not in candidates or col in _numeric_axes(df) or _variant_field(df, col):
             continue
         if df[col].dropna().astype(str).nunique() >= 2:
             out.append(col)
@@ -175,6 +193,7 @@ def summary_tables(df) -> dict[str, Any]:
 
     if "status" not in df or "controller" not in df:
         raise ValueError("the results table needs 'status' and 'controller' columns")
+    df = _variants_as_controllers(df)
     tables: dict[str, Any] = {}
     ok = df[df["status"] == "ok"]
     controllers = _controllers(df)
@@ -249,6 +268,9 @@ def summary_tables(df) -> dict[str, Any]:
                 rows.append(row)
         tables[f"by_{key}"] = pd.DataFrame(rows)
 
+    if "controller_kind" in df and "seed_index" in ok and ok["seed_index"].notna().any():
+        tables["paired"] = _paired_table(ok, controllers)
+
     rows = []
     if "solver_used" in ok:
         for (solver, c), g in ok.groupby(["solver_used", "controller"], sort=True):
@@ -271,6 +293,45 @@ def summary_tables(df) -> dict[str, Any]:
         counts["controller"] = counts["controller"].map(lambda c: _label(str(c)))
         tables["failures"] = counts.sort_values("runs", ascending=False).head(20)
     return tables
+
+
+def _paired_table(ok, variants: list[str]):
+    """Each variant against the reference on the same encounters (common random numbers).
+
+    The reference is the first variant run by ORCA, else the first variant. Per variant:
+    the seeds both finished, the share of them in which the variant's mean tracking error is
+    lower than the reference's, the median of the per-seed difference [m], and the seeds in
+    which only the variant or only the reference collided.
+    """
+    import pandas as pd
+
+    kinds = ok.groupby("controller")["controller_kind"].first()
+    orca = [v for v in variants if kinds.get(v) == "orca"]
+    reference = orca[0] if orca else variants[0]
+    ref = ok[ok["controller"] == reference].set_index("seed_index")
+    rows = []
+    for v in variants:
+        if v == reference:
+            continue
+        g = ok[ok["controller"] == v].set_index("seed_index")
+        common = g.index.intersection(ref.index)
+        if not len(common):
+            continue
+        diff = g.loc[common, "mean_tracking_error"] - ref.loc[common, "mean_tracking_error"]
+        mine = g.loc[common, "collided"].astype(bool)
+        theirs = ref.loc[common, "collided"].astype(bool)
+        rows.append(
+            {
+                "controller": _label(v),
+                "reference": _label(reference),
+                "seeds": len(common),
+                "tracks_better": float((diff < 0).mean()),
+                "tracking_difference_median": float(diff.median()),
+                "only_it_collided": int((mine & ~theirs).sum()),
+                "only_reference_collided": int((~mine & theirs).sum()),
+            }
+        )
+    return pd.DataFrame(rows)
 
 
 def _sort_key(value: Any) -> tuple[int, Any]:
@@ -514,6 +575,7 @@ def make_report(
     df = read_results(directory)
     if not len(df):
         raise ValueError(f"{directory}: the results table holds no run")
+    df = _variants_as_controllers(df)
     out_dir = Path(out) if out is not None else directory / "report"
     out_dir.mkdir(parents=True, exist_ok=True)
     tables = summary_tables(df)
@@ -567,6 +629,29 @@ def make_report(
         markdown_table(tables["controllers"], _CONTROLLER_COLUMNS),
         "",
     ]
+    if "paired" in tables and len(tables["paired"]):
+        lines += [
+            "## Paired with the reference",
+            "",
+            "The same encounters (seed by seed) against the reference: the share of seeds in "
+            "which the variant's mean tracking error is lower, the median per-seed difference "
+            "(negative: the variant tracks better), and the seeds in which only one of the two "
+            "collided.",
+            "",
+            markdown_table(
+                tables["paired"],
+                {
+                    "controller": "variant",
+                    "reference": "reference",
+                    "seeds": "seeds",
+                    "tracks_better": "tracks better",
+                    "tracking_difference_median": "median difference [m]",
+                    "only_it_collided": "only it collided",
+                    "only_reference_collided": "only the reference collided",
+                },
+            ),
+            "",
+        ]
     if "speed" in tables:
         lines += [
             "## Against obstacle speed",

@@ -114,7 +114,7 @@ _STUDY_PACKAGE = "vompc_edu"
 _STUDY_DIR = "studies"
 _NAME_RE = re.compile(r"[A-Za-z0-9_-]+")
 _SCENARIO_TABLES = ("scenario", "model", "mpc", "leader", "robots", "obstacles")
-_TOP_KEYS = ("study", "base", "grid", "encounters", *_SCENARIO_TABLES)
+_TOP_KEYS = ("study", "base", "grid", "variants", "encounters", *_SCENARIO_TABLES)
 _STUDY_KEYS = ("name", "description", "seeds", "base_seed", "format")
 _BASE_KEYS = ("scenario", "duration", "controller", "mpc")
 _FORMATS = ("parquet", "csv")
@@ -464,6 +464,10 @@ class SweepSpec:
     """Directory of the spec file: relative `base.scenario` paths start here."""
     solver_field: str = "mpc.solver"
     """Where the solver of the runs is set, for error messages."""
+    variants: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    """Named configurations (`[variants.NAME]`), each a set of grid keys and one value
+    apiece; with variants, the grid's first axis is `variant` and every grid point takes
+    its variant's values."""
     _tasks: list[dict] | None = field(default=None, repr=False)
 
     @property
@@ -479,10 +483,14 @@ class SweepSpec:
     def grid_points(self) -> list[dict[str, Any]]:
         """Every grid point as `{key: value}`, the last axis varying fastest."""
         keys = [a.key for a in self.grid]
-        return [
+        points = [
             dict(zip(keys, combo, strict=True))
             for combo in itertools.product(*(a.values for a in self.grid))
         ]
+        for point in points:
+            if "variant" in point:
+                point.update(self.variants[point["variant"]])
+        return points
 
     def seed_of(self, index: int) -> int:
         """The generator seed of seed index `index`: `SeedSequence(base_seed, spawn_key=(index,))`.
@@ -829,7 +837,12 @@ def _spec_from_dict(data: dict, source: str, text: str, directory: Path | None) 
         )
 
     grid = _parse_grid(r, data.get("grid", {}), scenario, encounters)
+    variants: dict[str, dict[str, Any]] = {}
+    if "variants" in data:
+        variants = _parse_variants(r, data["variants"], scenario, encounters, grid)
+        grid = (GridAxis("variant", tuple(variants)), *grid)
     keys = [a.key for a in grid]
+    keys += [k for v in variants.values() for k in v]
     solver_field = "grid.solver" if "solver" in keys else f"{mpc_path}.solver"
     if "backend" in keys and "solver" not in keys:
         solver_field = "grid.backend"
@@ -847,6 +860,7 @@ def _spec_from_dict(data: dict, source: str, text: str, directory: Path | None) 
         text=text,
         directory=directory,
         solver_field=solver_field,
+        variants=variants,
     )
     if spec.n_runs > MAX_RUNS:
         r.fail("grid", f"describes {spec.n_runs} runs, more than {MAX_RUNS}")
@@ -974,6 +988,48 @@ def _parse_grid(
                 vals.append(list(got) if isinstance(got, tuple) else got)
             axes.append(GridAxis(key, tuple(vals)))
     return tuple(axes)
+
+
+def _parse_variants(
+    r: _Reader,
+    raw: Any,
+    base: Scenario,
+    encounters: EncounterSpec | None,
+    grid: tuple[GridAxis, ...],
+) -> dict[str, dict[str, Any]]:
+    """`[variants.NAME]` tables: each holds grid keys with one value apiece (not arrays).
+
+    A variant is read as a one-point grid (`_parse_grid`), so its values are checked as
+    the grid's are; a key may not also be a grid axis, where the two would disagree.
+    """
+    table = r.table(raw, "variants")
+    if not table:
+        r.fail("variants", "must name at least one variant")
+    axes = {a.key for a in grid}
+    out: dict[str, dict[str, Any]] = {}
+    for name, body in table.items():
+        path = f"variants.{name}"
+        if not _NAME_RE.fullmatch(name) or len(name) > 100:
+            r.fail(path, "a variant's name must be letters, digits, '-' or '_' (at most 100)")
+        body = r.table(body, path)
+        as_grid = {}
+        for key, value in body.items():
+            if isinstance(value, dict):
+                as_grid[key] = {k: [v] for k, v in value.items()}
+            else:
+                as_grid[key] = [value]
+        try:
+            parsed = _parse_grid(r, as_grid, base, encounters)
+        except SweepSpecError as exc:  # re-rooted: the grid's path is the variant's
+            where = (exc.field or "grid").replace("[0]", "")
+            where = path + where[len("grid") :] if where.startswith("grid") else where
+            raise SweepSpecError(exc.source, where, exc.reason) from None
+        values = {a.key: a.values[0] for a in parsed}
+        for key in values:
+            if key in axes:
+                r.fail(f"{path}.{key}", f"is also a grid axis (grid.{key}); set it in one place")
+        out[name] = values
+    return out
 
 
 # ---------------------------------------------------------------------------------------------

@@ -35,6 +35,7 @@ from benchmarks.machine import pin_threads
 
 pin_threads()
 
+import math  # noqa: E402
 import time  # noqa: E402
 import warnings  # noqa: E402
 from types import SimpleNamespace  # noqa: E402
@@ -111,6 +112,9 @@ class CasadiNMPC:
         Q = ca.SX.sym("Q", 2 * n_nb, N)
         Nr = ca.SX.sym("Nr", 2 * M, N)
         Of = ca.SX.sym("Of", M, N)
+        Oc = ca.SX.sym("Oc", 2 * M, N)
+        Rad = ca.SX.sym("Rad", M)
+        self.vo_steps = K = min(s.vo_steps, N)
         reg = w.regularisation * model.stage_regularisation()
         cost = 0
         g = []
@@ -126,11 +130,15 @@ class CasadiNMPC:
                 cost += w.formation * ca.sumsqr(pos - Q[2 * j : 2 * j + 2, k])
             cost += ca.dot(reg, X[:, k] ** 2) + w.input * ca.sumsqr(U[:, k])
             for m in range(M):
-                g.append(ca.dot(Nr[2 * m : 2 * m + 2, k], vel) - S[m, k] - Of[m, k])
+                if k < K:  # OCA row of eq. (13) on the exact world velocity
+                    g.append(ca.dot(Nr[2 * m : 2 * m + 2, k], vel) - S[m, k] - Of[m, k])
+                else:  # the exact separation, where the QP has its linearisation
+                    gap = ca.sqrt(ca.sumsqr(pos - Oc[2 * m : 2 * m + 2, k]) + 1e-12)
+                    g.append(Rad[m] - gap - S[m, k])
         if M:
             cost += w.slack * ca.sum1(ca.vec(S)) + 0.5 * w.slack_quadratic * ca.sumsqr(S)
         z = ca.vertcat(ca.vec(X), ca.vec(U), ca.vec(S))
-        p = ca.vertcat(x0, ca.vec(R), ca.vec(Q), ca.vec(Nr), ca.vec(Of))
+        p = ca.vertcat(x0, ca.vec(R), ca.vec(Q), ca.vec(Nr), ca.vec(Of), ca.vec(Oc), Rad)
         self.solver = ca.nlpsol(
             "nmpc",
             "ipopt",
@@ -159,6 +167,7 @@ class CasadiNMPC:
         Xg, Ug = shifted_guess(plan, x0, N, cfg.model, s.dt)
         inst = SimpleNamespace(t=t, x0=x0, obstacles=obstacles, team=team)
         rows = oca_for(cfg, Xg, inst)
+        centres, radius = cfg.controller.separation_discs(obstacles, team)
         times = t + s.dt * np.arange(1, N + 1)
         ref = np.empty((N, 4))
         ref[:, :2] = cfg.leader.position(times) + cfg.offset
@@ -173,6 +182,8 @@ class CasadiNMPC:
                 targets.reshape(N, -1).reshape(-1),
                 rows["normals"].reshape(N, -1).reshape(-1),
                 rows["offsets"].reshape(-1),
+                centres.reshape(N, -1).reshape(-1),
+                radius,
             ]
         )
         X_init = np.vstack([Xg[1:], cfg.model.step(Xg[-1], Ug[-1], s.dt)[None]])
@@ -224,11 +235,13 @@ class CasadiNMPC:
         )
 
 
-def _run(scenario, settings, duration: float, nmpc: bool = False):
+def _run(scenario, settings, duration: float, kind: str = "vompc"):
+    """Closed loop of `kind` (`"vompc"`, `"orca"` or `"nmpc"`) and its CPU timing."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        sim = Simulation(scenario, settings=settings)
-        controllers = [CasadiNMPC(sim, i) for i in range(sim.n_robots)] if nmpc else None
+        controller = "vompc" if kind == "nmpc" else kind
+        sim = Simulation(scenario, controller, settings=settings)
+        controllers = [CasadiNMPC(sim, i) for i in range(sim.n_robots)] if kind == "nmpc" else None
         steps = round(duration / settings.dt)
         t0, c0 = time.perf_counter(), time.process_time()
         per_step = []
@@ -249,34 +262,87 @@ def _run(scenario, settings, duration: float, nmpc: bool = False):
     return sim, {"wall": wall, "cpu": cpu, "robot_step_cpu": float(np.median(per_step))}
 
 
-def run(quick: bool = False, nmpc: bool | None = None) -> dict:
-    """The accuracy table."""
+def controllers_compared(horizon: int, with_nmpc: bool) -> dict[str, tuple[dict, str]]:
+    """Name -> (settings changes, kind) of the compared controllers, the default first."""
+    out = {
+        "default": ({}, "vompc"),
+        "previous default (paper rows, shifted guess, 1 QP)": (
+            {"vo_steps": horizon, "guess": "shifted", "max_iterations": 1},
+            "vompc",
+        ),
+        "converged (line search, 1e-4 N)": (
+            {"max_iterations": 50, "iteration_tol": 1e-4},
+            "vompc",
+        ),
+    }
+    if with_nmpc:
+        out["nonlinear MPC (CasADi + IPOPT)"] = ({}, "nmpc")
+    out["ORCA"] = ({}, "orca")
+    return out
+
+
+def _one_run(scenario, changes: dict, kind: str, duration: float) -> dict:
+    settings = scenario.mpc.with_changes(**changes) if changes else scenario.mpc
+    sim, timing = _run(scenario, settings, duration, kind)
+    m = compute_metrics(sim.log)
+    it = sim.log.arrays()["iterations"]
+    shape = getattr(m, "mean_shape_error", math.nan)
+    return {
+        "cost": closed_loop_cost(sim.log, scenario, settings),
+        "timing": timing,
+        "collisions": m.collisions,
+        "min_clearance": float(np.min(m.min_obstacle_clearance)),
+        "mean_tracking": float(np.mean(m.mean_tracking_error)),
+        "shape_error": float(shape),
+        "first_slack_steps": m.steps_with_first_slack,
+        "iterations_mean": float(np.mean(it)),
+        "statuses": dict(m.status_counts),
+    }
+
+
+def _encounter_scenarios(seeds: int) -> list:
+    """The first `seeds` encounters of the packaged `encounters` study (its VO-MPC runs)."""
+    from vompc_edu.scenario import scenario_from_toml
+    from vompc_edu.sweep import load_spec
+
+    tasks = [t for t in load_spec("encounters").tasks() if t["controller"] == "vompc"]
+    return [
+        scenario_from_toml(t["scenario"], f"encounter {k}") for k, t in enumerate(tasks[:seeds])
+    ]
+
+
+def run(quick: bool = False, nmpc: bool | None = None, seeds: int | None = None) -> dict:
+    """The accuracy tables: scenario 2, and the medians over seeded encounters."""
     sc = paper_scenario()
     duration = 30.0 if quick else sc.duration
     with_nmpc = (not quick) if nmpc is None else nmpc
     with_nmpc = with_nmpc and casadi_available()
-    variants = {
-        "one QP per step (max_iterations = 1)": (sc.mpc, False),
-        "iterated (max_iterations = 5)": (sc.mpc.with_changes(max_iterations=5), False),
+    seeds = (4 if quick else 20) if seeds is None else seeds
+    compared = controllers_compared(sc.mpc.horizon, with_nmpc)
+    paper = {name: _one_run(sc, ch, kind, duration) for name, (ch, kind) in compared.items()}
+    encounters = _encounter_scenarios(seeds)
+    per_seed: dict[str, list[dict]] = {name: [] for name in compared}
+    for scenario in encounters:
+        for name, (ch, kind) in compared.items():
+            per_seed[name].append(_one_run(scenario, ch, kind, scenario.duration))
+    note = "" if with_nmpc else " (nonlinear MPC left out; run with --nmpc for it)"
+    text = (
+        f"### Scenario 2 ({duration:.0f} s simulated){note}\n\n"
+        + _paper_table(paper)
+        + f"\n\n### {len(encounters)} encounters of the `encounters` study (medians over "
+        "encounters; cost relative to the converged run of the same encounter)\n\n"
+        + _encounter_table(per_seed)
+    )
+    return {
+        "text": text,
+        "duration": duration,
+        "variants": paper,
+        "encounters": per_seed,
+        "baseline": paper["default"]["cost"]["total"],
     }
-    if with_nmpc:
-        variants["nonlinear MPC (CasADi + IPOPT)"] = (sc.mpc, True)
-    out = {}
-    for name, (settings, is_nmpc) in variants.items():
-        sim, timing = _run(sc, settings, duration, is_nmpc)
-        m = compute_metrics(sim.log)
-        it = sim.log.arrays()["iterations"]
-        out[name] = {
-            "cost": closed_loop_cost(sim.log, sc, sc.mpc),
-            "timing": timing,
-            "collisions": m.collisions,
-            "min_clearance": float(np.min(m.min_obstacle_clearance)),
-            "mean_tracking": float(np.mean(m.mean_tracking_error)),
-            "slack_total": m.slack_total,
-            "iterations_mean": float(np.mean(it)),
-            "statuses": dict(m.status_counts),
-        }
-    base = out[next(iter(out))]["cost"]["total"]
+
+
+def _paper_table(out: dict) -> str:
     best = min(v["cost"]["total"] for v in out.values())
     rows = []
     for name, r in out.items():
@@ -291,29 +357,64 @@ def run(quick: bool = False, nmpc: bool | None = None) -> dict:
                 r["collisions"],
                 f"{r['min_clearance']:.3f}",
                 f"{r['mean_tracking']:.3f}",
+                f"{r['shape_error']:.3f}",
+                r["first_slack_steps"],
                 f"{r['iterations_mean']:.2f}",
                 f"{1e3 * r['timing']['robot_step_cpu']:.2f}",
             ]
         )
-    note = "" if with_nmpc else " (nonlinear MPC left out in --quick; run without it for all)"
-    text = (
-        f"### Closed-loop cost on scenario 2 ({duration:.0f} s simulated){note}\n\n"
-        + markdown_table(
-            [
-                "controller",
-                "J",
-                "vs best",
-                "position / velocity / formation / yaw rate / input",
-                "collisions",
-                "min clearance [m]",
-                "mean tracking [m]",
-                "QPs or NLPs per step",
-                "CPU per robot-step [ms]",
-            ],
-            rows,
-        )
+    return markdown_table(
+        [
+            "controller",
+            "J",
+            "vs best",
+            "position / velocity / formation / yaw rate / input",
+            "collisions",
+            "min clearance [m]",
+            "mean tracking [m]",
+            "shape error [m]",
+            "first-row slack steps",
+            "QPs or NLPs per step",
+            "CPU per robot-step [ms]",
+        ],
+        rows,
     )
-    return {"text": text, "duration": duration, "variants": out, "baseline": base}
+
+
+def _encounter_table(per_seed: dict[str, list[dict]]) -> str:
+    ref_name = next((n for n in per_seed if n.startswith("converged")), next(iter(per_seed)))
+    ref = [r["cost"]["total"] for r in per_seed[ref_name]]
+    rows = []
+    for name, runs in per_seed.items():
+        cost = np.array([r["cost"]["total"] for r in runs])
+        ratio = cost / np.asarray(ref)
+        rows.append(
+            [
+                name,
+                f"{np.median(cost):.1f}",
+                f"{np.median(ratio):.3f} (90 %: {np.quantile(ratio, 0.9):.3f})",
+                sum(r["collisions"] > 0 for r in runs),
+                f"{min(r['min_clearance'] for r in runs):.3f}",
+                f"{np.median([r['mean_tracking'] for r in runs]):.3f}",
+                f"{np.median([r['shape_error'] for r in runs]):.3f}",
+                f"{np.mean([r['iterations_mean'] for r in runs]):.2f}",
+                f"{1e3 * np.median([r['timing']['robot_step_cpu'] for r in runs]):.2f}",
+            ]
+        )
+    return markdown_table(
+        [
+            "controller",
+            "median J",
+            "J / converged (median)",
+            "runs with a collision",
+            "min clearance [m]",
+            "median tracking [m]",
+            "median shape error [m]",
+            "QPs or NLPs per step",
+            "CPU per robot-step [ms]",
+        ],
+        rows,
+    )
 
 
 def main(argv=None) -> int:
@@ -323,8 +424,9 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true")
     parser.add_argument("--nmpc", action="store_true", help="include the nonlinear MPC")
+    parser.add_argument("--seeds", type=int, default=None, help="encounters (default 20)")
     args = parser.parse_args(argv)
-    print(run(args.quick, True if args.nmpc else None)["text"])
+    print(run(args.quick, True if args.nmpc else None, args.seeds)["text"])
     return 0
 
 

@@ -98,7 +98,7 @@ def _on_line(rows, k, n_prior, radius, target, toward):
     return px + t * dx, py + t * dy
 
 
-def _incremental_lp(rows, radius, target, toward, start=None):
+def _incremental_lp(rows, radius, target, toward):
     """RVO2's `linearProgram2`: add the rows one by one, re-optimising on a violated one.
 
     Objective: closest to `target`, or with `toward` furthest along the unit `target`.
@@ -128,6 +128,7 @@ def _least_violation(rows, n_hard, first, radius, v):
 
     `min_v max_{m >= n_hard} (n_m . v - o_m)` with rows `0..n_hard-1` and the disc
     `|v| <= radius` hard.
+
     Rows are taken in order from `first` (the first row `_incremental_lp` could not add;
     `v` satisfies those before it). `worst` is the largest violation of the rows so far at
     `v`. A row violated by more than `worst` raises the optimum, and the new optimum has
@@ -150,7 +151,9 @@ def _least_violation(rows, n_hard, first, radius, v):
             norm = math.hypot(gx, gy)
             equal.append((gx / norm, gy / norm, (oj - o) / norm))
         w, failed = _incremental_lp(equal, radius, (-nx, -ny), True)
-        if failed == len(equal):  # else rounding; `v` is already feasible for them
+        # The current `v` satisfies these rows by construction, so a failure is rounding:
+        # keep `v` then, as RVO2 does.
+        if failed == len(equal):
             v = w
         worst = nx * v[0] + ny * v[1] - o
     return v

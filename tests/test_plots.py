@@ -80,14 +80,32 @@ def test_snapshots_figure_has_four_scenes(obstacles_log):
         assert ax.get_title().startswith("(")
 
 
-def test_tracking_error_figure_has_one_line_per_robot(obstacles_log):
+def test_tracking_error_figure_has_one_line_per_robot_and_the_shape_error(obstacles_log):
     m = compute_metrics(obstacles_log)
+    n = m.tracking_error.shape[1]
     for source in (obstacles_log, m):
         fig = plot_tracking_errors(source)
         (ax,) = fig.axes
-        assert len(ax.lines) == m.tracking_error.shape[1]
-        for i, line in enumerate(ax.lines):
+        assert len(ax.lines) == n + 1
+        for i, line in enumerate(ax.lines[:n]):
             assert np.allclose(line.get_ydata(), m.tracking_error[:, i])
+        assert np.allclose(ax.lines[n].get_xdata(), m.sample_times)
+        assert np.allclose(ax.lines[n].get_ydata(), m.shape_error)
+        assert len(ax.patches) == 0  # the first 3 s meet no obstacle
+    (ax,) = plot_tracking_errors(m, shape=False).axes
+    assert len(ax.lines) == n
+    # A margin at the median edge distance puts part of the run in an encounter: one shaded
+    # span per run of encounter samples, from its first to its last sample.
+    contact = m.min_obstacle_distance - m.min_obstacle_clearance
+    gap = (m.obstacle_distance - contact[None]).min(axis=(1, 2))
+    wide = compute_metrics(obstacles_log, encounter_margin=float(np.median(gap)))
+    assert 0 < wide.encounter_samples < wide.sample_times.size
+    (ax,) = plot_tracking_errors(wide).axes
+    flags = np.diff(np.concatenate([[0], wide.in_encounter.astype(int), [0]]))
+    first = wide.sample_times[flags[:-1] == 1]
+    last = wide.sample_times[np.flatnonzero(flags == -1) - 1]
+    assert np.allclose([p.get_x() for p in ax.patches], first)
+    assert np.allclose([p.get_x() + p.get_width() for p in ax.patches], last)
 
 
 @pytest.mark.parametrize("which", ["asr", "double_integrator"])

@@ -2,6 +2,8 @@ r"""Metrics of a closed-loop run, computed from its `SimLog`.
 
 * tracking error $\|p_i(t) - (p_r(t) + d_i)\|$ [m] (the paper's Figs. 5 and 9);
 * formation error, the RMS over neighbours of $\|p_i - p_j - (d_i - d_j)\|$ [m] (eq. 5);
+* shape error of the whole team, independent of where the formation is (`shape_error`),
+  over the run and during encounters with obstacles (`encounter_mask`);
 * minimum centre distance to every obstacle and between robots [m] (Fig. 8), measured at
   `SAMPLES_PER_PERIOD` instants per control period and between them (the closest approach
   of the straight segment joining two samples, so that an obstacle crossing a robot
@@ -20,7 +22,18 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["Metrics", "closest_approach", "compute_metrics"]
+__all__ = [
+    "ENCOUNTER_MARGIN",
+    "Metrics",
+    "closest_approach",
+    "compute_metrics",
+    "encounter_mask",
+    "shape_error",
+]
+
+ENCOUNTER_MARGIN = 1.0
+"""Edge-to-edge distance [m] within which a robot and an obstacle are in an encounter
+whatever their relative speed (`encounter_mask`)."""
 
 
 @dataclass
@@ -46,6 +59,22 @@ class Metrics:
     mean_tracking_error: np.ndarray
     """`(n,)` [m] over the whole run."""
     final_formation_error: np.ndarray
+    shape_error: np.ndarray = field(repr=False)
+    """`(samples,)` [m] team shape error at `sample_times` (`shape_error`)."""
+    in_encounter: np.ndarray = field(repr=False)
+    """`(samples,)` bool: the sample instants of an encounter (`encounter_mask`)."""
+    encounter_margin: float
+    """Edge-to-edge distance [m] that defines an encounter (`encounter_mask`)."""
+    mean_shape_error: float
+    """Mean of `shape_error` over every sample instant of the run [m]."""
+    max_shape_error: float
+    """Largest `shape_error` of the run [m]."""
+    encounter_samples: int
+    """Sample instants in an encounter (0: the run had none)."""
+    encounter_mean_shape_error: float
+    """Mean of `shape_error` over the encounter samples [m]; NaN without an encounter."""
+    encounter_max_shape_error: float
+    """Largest `shape_error` at an encounter sample [m]; NaN without an encounter."""
     min_obstacle_distance: np.ndarray
     """`(n, n_obs)` [m]: the smallest centre distance at the samples or between two of them
     (`closest_approach`), so it may lie below `obstacle_distance.min(axis=0)`."""
@@ -130,6 +159,12 @@ class Metrics:
             "final_tracking_error": clean(self.final_tracking_error),
             "mean_tracking_error": clean(self.mean_tracking_error),
             "final_formation_error": clean(self.final_formation_error),
+            "mean_shape_error": clean(self.mean_shape_error),
+            "max_shape_error": clean(self.max_shape_error),
+            "encounter_margin": clean(self.encounter_margin),
+            "encounter_samples": self.encounter_samples,
+            "encounter_mean_shape_error": clean(self.encounter_mean_shape_error),
+            "encounter_max_shape_error": clean(self.encounter_max_shape_error),
             "max_abs_input": clean(self.max_abs_input),
             "input_bound": clean(self.input_bound),
             "slack_total": clean(self.slack_total),
@@ -169,6 +204,18 @@ class Metrics:
             ("final tracking error [m]", " ".join(f"{e:.3f}" for e in self.final_tracking_error)),
             ("mean tracking error [m]", " ".join(f"{e:.3f}" for e in self.mean_tracking_error)),
             ("final formation error [m]", " ".join(f"{e:.3f}" for e in self.final_formation_error)),
+            (
+                "shape error mean / max [m]",
+                f"{self.mean_shape_error:.3f} / {self.max_shape_error:.3f}",
+            ),
+            (
+                f"encounter shape error mean / max [m] (within {self.encounter_margin:g} m)",
+                (
+                    f"{self.encounter_mean_shape_error:.3f} / {self.encounter_max_shape_error:.3f}"
+                    if self.encounter_samples
+                    else "no encounter"
+                ),
+            ),
             ("max |input| [N] (bound)", f"{self.max_abs_input:.3f} ({self.input_bound:.2f})"),
             (
                 "slack total [m/s], steps with slack",
@@ -231,6 +278,87 @@ def closest_approach(start: np.ndarray, end: np.ndarray) -> np.ndarray:
     s = np.clip(s, 0.0, 1.0)
     out = np.linalg.norm(start + s[..., None] * d, axis=-1)
     return np.where(np.isnan(out), np.inf, out)
+
+
+def shape_error(positions: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    r"""Team shape error `(...)` [m] of positions `(..., n, 2)` [m] and offsets `(n, 2)` [m].
+
+    With $e_i = p_i - d_i$ and their centroid $\bar e = \frac1n \sum_i e_i$,
+    $$\sigma = \min_{c} \sqrt{\frac1n \sum_i \|p_i - (c + d_i)\|^2}
+      = \sqrt{\frac1n \sum_i \|e_i - \bar e\|^2},$$
+    the RMS distance of the robots from the desired formation (the offsets $d_i$ of
+    eq. 5) placed where it fits them best, $c = \bar e$. It is translation invariant
+    (adding one vector to every $p_i$ leaves it unchanged) and, as the offsets are fixed
+    in the world frame, a turned formation is a shape error. Over the $n(n-1)/2$ pairs,
+    $$\sum_{i<j} \|(p_i - p_j) - (d_i - d_j)\|^2 = \sum_{i<j} \|e_i - e_j\|^2
+      = n \sum_i \|e_i - \bar e\|^2,$$
+    so the RMS pairwise error is $\sqrt{2n/(n-1)}\,\sigma$: the same measure up to a
+    factor. $\sigma$ is preferred because it reads as the tracking error does (metres per
+    robot, with the leader's reference $p_r$ replaced by the best translation), so at every
+    instant it is at most the RMS over robots of the tracking error
+    $\|p_i - (p_r + d_i)\|$, and it is 0, not undefined, for one robot.
+    """
+    e = np.asarray(positions, dtype=float) - np.asarray(offsets, dtype=float)
+    dev = e - e.mean(axis=-2, keepdims=True)
+    return np.sqrt(np.mean(np.sum(dev * dev, axis=-1), axis=-1))
+
+
+def encounter_mask(
+    obstacle_distance: np.ndarray,
+    contact: np.ndarray,
+    margin: float = ENCOUNTER_MARGIN,
+    *,
+    vo_radius: np.ndarray | None = None,
+    relative_speed: np.ndarray | None = None,
+    tau: float | None = None,
+) -> np.ndarray:
+    r"""Sample instants `(samples,)` at which some robot meets some obstacle.
+
+    With $\delta_{io}$ the centre distance of robot $i$ and obstacle $o$
+    (`obstacle_distance`, `(samples, n, n_obs)` [m]), $r_i + r_o$ their body radii
+    (`contact`, `(n, n_obs)`), $R_{io} = r^s_i + r_o$ the radius of their velocity
+    obstacle (`vo_radius`: safety radius plus obstacle radius, as the OCA rows use it)
+    and $\|v_{rel}\|$ their relative speed (`relative_speed`, `(samples, n, n_obs)`
+    [m/s]), an instant is an *encounter* when for some pair
+    $$\delta_{io} - (r_i + r_o) < m \quad\text{or}\quad
+      \delta_{io} - R_{io} < \tau \|v_{rel}\|.$$
+    The second test is the VO horizon: the truncated VO of eq. (11) lies at least
+    $(\delta_{io} - R_{io}) / \tau$ from the origin of relative velocities, so the current
+    relative velocity can be in it only when the obstacle's disc (grown by the safety
+    radius) is less than $\tau$ away at the current relative speed. A straight pass at
+    relative speed $v$ that would bring the centres together at $t_c$ meets this test for
+    $|t - t_c| < \tau + R_{io} / v$: about $\tau$ before and after, whatever the speed, so
+    encounters of slow and fast obstacles are compared over like windows (the team's
+    window joins those of every robot the obstacle passes). The first test, `margin` $m$
+    [m] edge to edge (`ENCOUNTER_MARGIN`), keeps a pair that is close but moving together
+    (a robot backing away at the obstacle's speed) in the encounter. Without `tau` (or `vo_radius`,
+    `relative_speed`) only the first test applies. Absent obstacles (infinite or NaN
+    distance) never meet a robot.
+    """
+    d = np.asarray(obstacle_distance, dtype=float)
+    if d.ndim != 3 or d.shape[2] == 0:
+        return np.zeros(d.shape[0] if d.ndim else 0, dtype=bool)
+    near = d - np.asarray(contact, dtype=float)[None] < margin
+    if tau is not None and vo_radius is not None and relative_speed is not None:
+        reach = float(tau) * np.asarray(relative_speed, dtype=float)
+        near |= d - np.asarray(vo_radius, dtype=float)[None] < reach
+    return np.any(near, axis=(1, 2))
+
+
+def _relative_speeds(rel: np.ndarray, start: np.ndarray, sample_times: np.ndarray) -> np.ndarray:
+    """Relative speed `(samples, n, n_obs)` [m/s] of each robot and obstacle at the samples.
+
+    `rel` `(samples, n, n_obs, 2)` are the relative positions at the samples, `start`
+    `(samples - 1, n, n_obs, 2)` where each sample interval began (the obstacle moves within
+    one period only). The speed at sample `j >= 1` is the mean over the interval ending
+    there, at sample 0 that of the first interval.
+    """
+    if rel.shape[0] < 2:
+        return np.zeros(rel.shape[:3])
+    h = np.diff(sample_times)
+    h = np.where(h > 0.0, h, np.nan)
+    speed = np.linalg.norm(rel[1:] - start, axis=-1) / h[:, None, None]
+    return np.concatenate([speed[:1], speed])
 
 
 def _attempt_failures(attempts: np.ndarray | None) -> dict[str, int]:
@@ -324,14 +452,36 @@ def _check_log(log) -> tuple[dict[str, np.ndarray], dict]:
     return a, meta
 
 
-def compute_metrics(log) -> Metrics:
+def _vo_horizon(meta: dict) -> float | None:
+    """The run's VO horizon `tau` [s] from its settings, `None` when the log has none."""
+    settings = meta.get("settings")
+    tau = settings.get("tau") if isinstance(settings, dict) else None
+    if isinstance(tau, bool) or not isinstance(tau, int | float):
+        return None
+    return float(tau) if math.isfinite(tau) and tau > 0 else None
+
+
+def compute_metrics(log, encounter_margin: float = ENCOUNTER_MARGIN) -> Metrics:
     """All metrics of a `SimLog`.
+
+    `encounter_margin` [m] is the edge-to-edge distance of a robot and an obstacle that
+    makes an encounter whatever their relative speed; the VO horizon of the encounter
+    test is the `tau` of the log's settings (`encounter_mask`).
 
     Raises
     ------
     ValueError
-        When `log` is not a log, holds no state, or its records disagree in shape.
+        When `log` is not a log, holds no state, or its records disagree in shape, or
+        `encounter_margin` is not a non-negative finite number.
     """
+    if (
+        isinstance(encounter_margin, bool)
+        or not isinstance(encounter_margin, int | float | np.number)
+        or not (math.isfinite(encounter_margin) and encounter_margin >= 0)
+    ):
+        raise ValueError(
+            f"encounter_margin must be a non-negative finite distance [m], got {encounter_margin!r}"
+        )
     a, meta = _check_log(log)
     states = a["states"]
     n = states.shape[1]
@@ -358,16 +508,20 @@ def compute_metrics(log) -> Metrics:
         r_obs = np.nanmax(obs_radii, axis=0) if obs_radii.ndim == 2 else obs_radii
         contact_obs = radii[:, None] + r_obs[None, :]
         min_obs = d_obs.min(axis=0)
+        start = samples[:-1, :, None, :] - (obs[1:] - obs_step[1:])[:, None, :, :]
         if n_samp > 1:
-            start = samples[:-1, :, None, :] - (obs[1:] - obs_step[1:])[:, None, :, :]
             between = closest_approach(start, rel[1:])
             min_obs = np.minimum(min_obs, between.min(axis=0))
+        safety = np.asarray(meta.get("safety_radii", radii), dtype=float)
+        vo_radius = safety[:, None] + r_obs[None, :]
+        rel_speed = _relative_speeds(rel, start, a["sample_times"])
         clearance = min_obs - contact_obs
         obs_hit = d_obs < contact_obs[None]
         obs_pairs = int(np.count_nonzero(min_obs < contact_obs))
     else:
         d_obs = np.zeros((n_samp, n, 0))
-        min_obs = clearance = np.zeros((n, 0))
+        min_obs = clearance = contact_obs = vo_radius = np.zeros((n, 0))
+        rel_speed = np.zeros((n_samp, n, 0))
         obs_hit = np.zeros((n_samp, n, 0), dtype=bool)
         obs_pairs = 0
     rel_rob = samples[:, :, None, :] - samples[:, None, :, :]
@@ -384,6 +538,16 @@ def compute_metrics(log) -> Metrics:
         )
     min_rob = float(min_rob_pair.min()) if n > 1 else math.inf
     min_rob_clear = float(np.min(min_rob_pair - contact_rob[iu])) if n > 1 else math.inf
+    shape = shape_error(samples, offsets)
+    tau = _vo_horizon(meta)
+    meeting = encounter_mask(
+        d_obs,
+        contact_obs,
+        float(encounter_margin),
+        vo_radius=vo_radius,
+        relative_speed=rel_speed,
+        tau=tau,
+    )
     inputs = a["inputs"]
     bound = meta.get("input_bound", [math.inf])
     slack = a["slack"]
@@ -411,6 +575,14 @@ def compute_metrics(log) -> Metrics:
         final_tracking_error=tracking[-1],
         mean_tracking_error=tracking.mean(axis=0),
         final_formation_error=formation[-1],
+        shape_error=shape,
+        in_encounter=meeting,
+        encounter_margin=float(encounter_margin),
+        mean_shape_error=float(shape.mean()),
+        max_shape_error=float(shape.max()),
+        encounter_samples=int(np.count_nonzero(meeting)),
+        encounter_mean_shape_error=float(shape[meeting].mean()) if meeting.any() else math.nan,
+        encounter_max_shape_error=float(shape[meeting].max()) if meeting.any() else math.nan,
         min_obstacle_distance=min_obs,
         min_obstacle_clearance=clearance,
         min_robot_distance=min_rob,

@@ -13,7 +13,7 @@ import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle, FancyArrowPatch
 
-from vompc_edu.metrics import Metrics, compute_metrics
+from vompc_edu.metrics import Metrics, compute_metrics, encounter_mask
 
 __all__ = [
     "draw_arrow",
@@ -183,10 +183,8 @@ def snapshot_times(log, count: int = 4, near: float = 1.5) -> np.ndarray:
     t = m.times
     d = m.obstacle_distance
     if d.shape[2]:
-        radii = np.asarray(log.meta.get("radii", np.zeros(d.shape[1])), dtype=float)
-        edge = m.min_obstacle_distance - m.min_obstacle_clearance - radii[:, None]
-        gap = d - radii[None, :, None] - edge[None]
-        close = np.flatnonzero(np.any(gap < near, axis=(1, 2)))
+        contact = m.min_obstacle_distance - m.min_obstacle_clearance
+        close = np.flatnonzero(encounter_mask(d, contact, near))
         if close.size:
             t0, t1 = m.sample_times[close[0]], m.sample_times[close[-1]]
             inner = np.linspace(t0, t1, count - 1)
@@ -210,12 +208,30 @@ def plot_snapshots(log, times=None, fig: Figure | None = None) -> Figure:
     return fig
 
 
-def plot_tracking_errors(log_or_metrics, ax=None) -> Figure:
-    """Tracking error `|p_i - (p_r + d_i)|` of every robot against time (Figs. 5 and 9)."""
+def plot_tracking_errors(log_or_metrics, ax=None, shape: bool = True) -> Figure:
+    """Tracking error `|p_i - (p_r + d_i)|` of every robot against time (Figs. 5 and 9).
+
+    With `shape`, the team's shape error (`vompc_edu.metrics.shape_error`, never above the
+    RMS of the robots' tracking errors) is drawn as a black dashed line after the robots'
+    lines, and the encounters (`vompc_edu.metrics.encounter_mask`) are shaded.
+    """
     m = _metrics(log_or_metrics)
     fig, ax = _axes(ax)
     for i in range(m.tracking_error.shape[1]):
         ax.plot(m.times, m.tracking_error[:, i], color=_colour(i), label=f"robot {i + 1}")
+    if shape:
+        ax.plot(m.sample_times, m.shape_error, color="k", ls="--", lw=1.2, label="shape error")
+        flags = np.concatenate([[False], m.in_encounter, [False]]).astype(int)
+        starts = np.flatnonzero(np.diff(flags) == 1)
+        ends = np.flatnonzero(np.diff(flags) == -1) - 1
+        for k, (a, b) in enumerate(zip(starts, ends, strict=True)):
+            ax.axvspan(
+                m.sample_times[a],
+                m.sample_times[b],
+                color="0.85",
+                zorder=0,
+                label="encounter" if k == 0 else None,
+            )
     ax.set_xlabel("t [s]")
     ax.set_ylabel("tracking error [m]")
     ax.grid(True, alpha=0.3)

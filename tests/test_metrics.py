@@ -15,7 +15,7 @@ from itertools import combinations
 import numpy as np
 import pytest
 
-from vompc_edu.metrics import compute_metrics
+from vompc_edu.metrics import compute_metrics, encounter_mask, shape_error
 from vompc_edu.sim import SAMPLES_PER_PERIOD, SimLog
 
 S = SAMPLES_PER_PERIOD
@@ -195,6 +195,10 @@ def test_an_obstacle_absent_at_first_counts_only_once_present():
     assert m.obstacle_collisions == 0
     assert np.all(np.isinf(m.obstacle_distance[: 2 * S + 1, 0, 0]))
     assert np.all(np.isfinite(m.obstacle_distance[2 * S + 1 :, 0, 0]))
+    # Nor is an absent obstacle met: the first encounter is the first sample that sees it,
+    # 1.2 m - 0.45 m edge to edge, inside the 1 m margin.
+    assert not m.in_encounter[: 2 * S + 1].any()
+    assert m.in_encounter[2 * S + 1]
 
 
 def test_an_obstacle_passing_through_between_two_samples_is_a_collision():
@@ -298,3 +302,153 @@ def test_to_dict_is_strict_json_and_summary_rows_are_strings(known):
     assert data["min_robot_distance"] is None  # inf for one robot
     assert data["min_obstacle_clearance"] is None  # no obstacles
     assert single.collisions == 0
+
+
+# ----------------------------------------------------------------- shape error, encounters
+
+OFFSETS = np.array([[0.8, 0.5], [0.0, -0.5], [-0.8, 0.5], [0.3, 1.2]])
+
+
+def test_shape_error_is_zero_on_the_offsets_translated_by_any_common_vector():
+    """Robots exactly on their offsets shifted by a common, moving vector keep the shape,
+    although every one is far from its slot."""
+    path = lambda t: OFFSETS + np.array([3.0 * np.sin(t), t**2 - 7.0])  # noqa: E731
+    log = make_log(path, [], radii=[0.15] * 4, slots=lambda t: OFFSETS, offsets=OFFSETS.tolist())
+    m = compute_metrics(log)
+    assert m.tracking_error.min() > 1.0
+    assert m.shape_error.shape == m.sample_times.shape
+    assert np.allclose(m.shape_error, 0.0, atol=1e-12)
+    assert m.max_shape_error == pytest.approx(0.0, abs=1e-12)
+
+
+@pytest.mark.parametrize("n", [2, 3, 4])
+def test_one_displaced_robot_gives_the_derived_shape_error(n):
+    """Robot 0 off its offset by u, the others on theirs: e = (u, 0, ..., 0), centroid u / n,
+    so sum_i |e_i - e_bar|^2 = |u|^2 (n - 1) / n and sigma = |u| sqrt(n - 1) / n; over the
+    pairs only the n - 1 involving robot 0 are off, each by |u|: RMS |u| sqrt(2 / n)."""
+    u = np.array([0.3, -0.4])  # |u| = 0.5 m
+    offsets = OFFSETS[:n]
+    log = make_log(lambda t: offsets + np.array([t, 0.0]) + np.eye(n, 1) * u, [], radii=[0.1] * n)
+    log.meta["offsets"] = offsets.tolist()
+    m = compute_metrics(log)
+    assert np.allclose(m.shape_error, 0.5 * math.sqrt(n - 1) / n, atol=1e-12)
+    pairwise = 0.5 * math.sqrt(2 / n)
+    assert np.allclose(math.sqrt(2 * n / (n - 1)) * m.shape_error, pairwise, atol=1e-12)
+
+
+def test_shape_error_matches_brute_force_over_pairs_and_translations():
+    rng = np.random.default_rng(11)
+    n = 5
+    positions = rng.normal(size=(7, n, 2))
+    offsets = rng.normal(size=(n, 2))
+    sigma = shape_error(positions, offsets)
+    for k in range(positions.shape[0]):
+        p = positions[k]
+        pairs = [
+            float(np.sum(((p[i] - p[j]) - (offsets[i] - offsets[j])) ** 2))
+            for i, j in combinations(range(n), 2)
+        ]
+        rms_pairs = math.sqrt(sum(pairs) / len(pairs))
+        assert math.sqrt(2 * n / (n - 1)) * sigma[k] == pytest.approx(rms_pairs, rel=1e-12)
+        # sigma is the RMS distance from the best-placed formation: any other placement c
+        # (a leader's slots among them) is no closer
+        for c in rng.normal(scale=2.0, size=(20, 2)):
+            assert sigma[k] <= math.sqrt(np.mean(np.sum((p - c - offsets) ** 2, axis=1)))
+    assert shape_error(positions[:, :1], offsets[:1]) == pytest.approx(np.zeros(7))
+
+
+def random_encounter_log(seed: int, tau: float, margin: float):
+    """Four robots and three obstacles in straight lines, and its metrics."""
+    rng = np.random.default_rng(seed)
+    n, n_obs = 4, 3
+    v_rob = rng.normal(scale=0.5, size=(n, 2))
+    p_rob = rng.uniform(-1.5, 1.5, (n, 2))
+    obstacles = [
+        (rng.uniform(-2.0, 2.0, 2), rng.normal(scale=0.6, size=2), float(rng.uniform(0.1, 0.3)))
+        for _ in range(n_obs)
+    ]
+    radii = list(rng.uniform(0.1, 0.2, n))
+    offsets = rng.uniform(-1.0, 1.0, (n, 2))
+    log = make_log(lambda t: p_rob + t * v_rob, obstacles, radii=radii, offsets=offsets.tolist())
+    log.meta["settings"] = {"tau": tau}
+    return (p_rob, v_rob, obstacles, radii, offsets), compute_metrics(log, margin)
+
+
+def test_encounter_window_matches_a_brute_force_check_of_its_definition():
+    tau, margin = 0.3, 0.5
+    (p_rob, v_rob, obstacles, radii, offsets), m = random_encounter_log(4, tau, margin)
+    safety = [2 * r for r in radii]  # make_log's safety radii
+    by_margin, by_horizon, shapes = [], [], []
+    for t in np.arange(K * S + 1) * DT / S:
+        near = reach = False
+        for i in range(len(radii)):
+            for p0, v, rad in obstacles:
+                d = float(np.hypot(*(p_rob[i] + t * v_rob[i] - (p0 + t * np.asarray(v)))))
+                speed = float(np.hypot(*(v_rob[i] - np.asarray(v))))  # straight lines
+                near |= d - (radii[i] + rad) < margin
+                reach |= d - (safety[i] + rad) < tau * speed
+        by_margin.append(near)
+        by_horizon.append(reach)
+        e = p_rob + t * v_rob - offsets
+        shapes.append(math.sqrt(np.mean(np.sum((e - e.mean(axis=0)) ** 2, axis=1))))
+    by_margin, by_horizon, shapes = map(np.array, (by_margin, by_horizon, shapes))
+    expected = by_margin | by_horizon
+    assert np.array_equal(m.in_encounter, expected)
+    # the draw is not trivial: each test adds samples the other misses, some are outside
+    assert np.any(by_margin & ~by_horizon)
+    assert np.any(by_horizon & ~by_margin)
+    assert not expected.all()
+    assert m.encounter_samples == int(expected.sum())
+    assert np.allclose(m.shape_error, shapes, atol=1e-12)
+    assert m.encounter_mean_shape_error == pytest.approx(shapes[expected].mean())
+    assert m.encounter_max_shape_error == pytest.approx(shapes[expected].max())
+    assert m.mean_shape_error == pytest.approx(shapes.mean())
+    assert m.max_shape_error == pytest.approx(shapes.max())
+
+
+def test_a_run_without_encounter_reports_none():
+    log = make_log(lambda t: OFFSETS[:2] + np.array([t, 0.0]), [], radii=[0.15, 0.15])
+    m = compute_metrics(log)
+    assert m.encounter_samples == 0
+    assert not m.in_encounter.any()
+    assert math.isnan(m.encounter_mean_shape_error)
+    assert math.isnan(m.encounter_max_shape_error)
+    data = json.loads(json.dumps(m.to_dict(), allow_nan=False))
+    assert data["encounter_mean_shape_error"] is None
+    assert data["encounter_max_shape_error"] is None
+    assert data["encounter_samples"] == 0
+    assert dict(m.summary_rows())["encounter shape error mean / max [m]"] == "no encounter"
+
+
+def test_shape_metrics_survive_a_json_round_trip_and_appear_in_the_summary():
+    _, m = random_encounter_log(4, 0.3, 0.5)
+    back = json.loads(json.dumps(m.to_dict(), allow_nan=False))
+    for key in (
+        "mean_shape_error",
+        "max_shape_error",
+        "encounter_margin",
+        "encounter_mean_shape_error",
+        "encounter_max_shape_error",
+    ):
+        assert back[key] == getattr(m, key)  # floats print exactly in JSON
+    assert back["encounter_samples"] == m.encounter_samples > 0
+    rows = dict(m.summary_rows())
+    assert rows["shape error mean / max [m]"] == (
+        f"{m.mean_shape_error:.3f} / {m.max_shape_error:.3f}"
+    )
+    assert rows["encounter shape error mean / max [m]"] == (
+        f"{m.encounter_mean_shape_error:.3f} / {m.encounter_max_shape_error:.3f} "
+        f"({m.encounter_samples} of {K * S + 1} samples)"
+    )
+
+
+@pytest.mark.parametrize("margin", [-0.1, math.nan, math.inf, True, "1"])
+def test_a_bad_encounter_margin_is_named(known, margin):
+    log, _ = known
+    with pytest.raises(ValueError, match="encounter_margin"):
+        compute_metrics(log, margin)
+
+
+def test_encounter_mask_of_no_obstacle_is_all_false():
+    assert not encounter_mask(np.zeros((6, 2, 0)), np.zeros((2, 0))).any()
+    assert encounter_mask(np.zeros((6, 2, 0)), np.zeros((2, 0))).shape == (6,)

@@ -209,9 +209,11 @@ class Metrics:
                 f"{self.mean_shape_error:.3f} / {self.max_shape_error:.3f}",
             ),
             (
-                f"encounter shape error mean / max [m] (within {self.encounter_margin:g} m)",
+                "encounter shape error mean / max [m]",
                 (
-                    f"{self.encounter_mean_shape_error:.3f} / {self.encounter_max_shape_error:.3f}"
+                    f"{self.encounter_mean_shape_error:.3f} / "
+                    f"{self.encounter_max_shape_error:.3f} "
+                    f"({self.encounter_samples} of {self.shape_error.size} samples)"
                     if self.encounter_samples
                     else "no encounter"
                 ),

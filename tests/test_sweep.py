@@ -221,6 +221,43 @@ def test_csv_format_round_trips_the_same_table(tmp_path):
     )
 
 
+def test_a_run_row_holds_the_shape_metrics_of_the_same_run(tmp_path):
+    """The row's shape columns are the run's `Metrics`, and survive the store as floats."""
+    from vompc_edu.metrics import compute_metrics
+    from vompc_edu.scenario import scenario_from_toml
+    from vompc_edu.sim import Simulation
+
+    task = load_spec("encounters").tasks()[0]  # three robots meet one obstacle
+    row = run_task(task)
+    assert row["status"] == "ok", row["error"]
+    log = Simulation(scenario_from_toml(task["scenario"], "run"), task["controller"]).run()
+    m = compute_metrics(log)
+    assert m.encounter_samples > 0
+    assert m.max_shape_error > 0.0
+    for name in (
+        "mean_shape_error",
+        "max_shape_error",
+        "encounter_samples",
+        "encounter_mean_shape_error",
+        "encounter_max_shape_error",
+    ):
+        assert row[name] == getattr(m, name), name
+    # a run without an encounter stores None, read back as NaN in a float column
+    quiet = dict(row, hash="0" * 64, encounter_mean_shape_error=None, encounter_samples=0)
+    quiet["encounter_max_shape_error"] = None
+    store = ResultStore(tmp_path, fmt="csv")
+    store.append([row, quiet])
+    table = store.consolidate()
+    for name in ("mean_shape_error", "encounter_mean_shape_error", "encounter_max_shape_error"):
+        assert table[name].dtype == "float64"
+    back = table.set_index("hash")
+    assert back.loc[row["hash"], "encounter_max_shape_error"] == pytest.approx(
+        m.encounter_max_shape_error, rel=1e-12
+    )
+    assert math.isnan(back.loc["0" * 64, "encounter_max_shape_error"])
+    assert back.loc["0" * 64, "encounter_samples"] == 0
+
+
 # ----------------------------------------------------------------------------- encounters
 
 
@@ -481,6 +518,7 @@ def synthetic_results(rng, n=120):
     collided = rng.random(n) < np.where(controllers == "mpc", 0.9, 0.1)
     clearance = np.where(collided, -rng.uniform(0, 0.3, n), rng.uniform(0, 0.3, n))
     status = np.where(rng.random(n) < 0.05, "failed", "ok")
+    met = rng.random(n) < 0.8  # runs with an encounter
     return pd.DataFrame(
         {
             "run": np.arange(n),
@@ -498,6 +536,9 @@ def synthetic_results(rng, n=120):
             "obstacle_speed_fraction": speed,
             "mean_tracking_error": rng.uniform(0, 1, n),
             "final_formation_error": rng.uniform(0, 1, n),
+            "mean_shape_error": rng.uniform(0, 0.5, n),
+            "encounter_samples": np.where(met, rng.integers(1, 200, n), 0),
+            "encounter_max_shape_error": np.where(met, rng.uniform(0, 1.5, n), np.nan),
             "steps_with_slack": rng.integers(0, 3, n),
             "fallbacks": 0,
             "solver_used": np.where(controllers == "orca", "orca", "daqp"),
@@ -527,6 +568,38 @@ def test_report_collision_rates_equal_a_direct_count():
     assert by_h["runs"].sum() == len(ok)
 
 
+def test_report_shape_error_quantiles_equal_a_direct_computation():
+    df = synthetic_results(np.random.default_rng(2))
+    tables = summary_tables(df)
+    ok = df[df["status"] == "ok"]
+    kinds = {"VO-MPC": "vompc", "ORCA": "orca", "MPC without VO": "mpc"}
+    for _, row in tables["controllers"].iterrows():
+        g = ok[ok["controller"] == kinds[row["controller"]]]
+        met = g["encounter_max_shape_error"].dropna()  # runs with an encounter only
+        assert 0 < len(met) < len(g)
+        assert row["shape_error_median"] == pytest.approx(np.median(g["mean_shape_error"]))
+        assert row["encounter_shape_error_median"] == pytest.approx(np.median(met))
+        assert row["encounter_shape_error_p90"] == pytest.approx(np.percentile(met, 90))
+        assert row["runs_with_encounter"] == pytest.approx(np.mean(g["encounter_samples"] > 0))
+    for _, row in tables["by_horizon"].iterrows():
+        g = ok[(ok["horizon"] == row["horizon"]) & (ok["controller"] == kinds[row["controller"]])]
+        for q, name in ((25, "p25"), (50, "median"), (75, "p75")):
+            expected = np.percentile(g["mean_shape_error"], q)
+            assert row[f"shape_error_{name}"] == pytest.approx(expected)
+    assert "encounter_shape_error_median" in tables["speed"]
+
+
+def test_report_of_a_table_without_shape_columns_leaves_them_blank(tmp_path):
+    """A results table written before the shape error existed still reports."""
+    df = synthetic_results(np.random.default_rng(3))
+    df = df.drop(columns=["mean_shape_error", "encounter_max_shape_error", "encounter_samples"])
+    tables = summary_tables(df)
+    assert tables["controllers"]["shape_error_median"].isna().all()
+    df.to_csv(tmp_path / "results.csv", index=False)
+    text = make_report(tmp_path).markdown.read_text()
+    assert "| shape error [m] |" in text
+
+
 def test_speed_bins_cover_the_range_on_round_edges():
     edges = speed_bins(np.array([0.21, 0.5, 0.79]), 4)
     np.testing.assert_allclose(edges, [0.2, 0.35, 0.5, 0.65, 0.8])
@@ -548,7 +621,12 @@ def test_make_report_writes_tables_and_figures(tmp_path):
     text = report.markdown.read_text()
     for label in ("VO-MPC", "ORCA", "MPC without VO", "## Failed runs"):
         assert label in text
-    assert (tmp_path / "report" / "controllers.csv").exists()
+    for header in ("tracking error [m]", "shape error [m]", "encounter shape max [m]"):
+        assert f"| {header} |" in text
+    controllers = pd.read_csv(tmp_path / "report" / "controllers.csv")
+    assert {"shape_error_median", "encounter_shape_error_median"} <= set(controllers.columns)
+    by_h = pd.read_csv(tmp_path / "report" / "by_horizon.csv")
+    assert {"shape_error_p25", "shape_error_median", "shape_error_p75"} <= set(by_h.columns)
 
 
 def test_docs_show_the_packaged_encounters_study_verbatim():

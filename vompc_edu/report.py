@@ -100,6 +100,28 @@ def _quantile(values, q: float) -> float:
     return float(np.quantile(v, q)) if v.size else math.nan
 
 
+def _column(group, name: str):
+    """A column of `group`, or NaN for every row of a table written before it existed."""
+    return group[name] if name in group else np.full(len(group), math.nan)
+
+
+def _shape_columns(group, *, spread: bool = False) -> dict[str, float]:
+    """Quantiles over runs of the shape error, of its mean and its encounter maximum.
+
+    The encounter maximum is the largest shape error during a run's encounters; runs
+    without one are left out of its quantiles.
+    """
+    whole = _column(group, "mean_shape_error")
+    met = _column(group, "encounter_max_shape_error")
+    out = {"shape_error_median": _quantile(whole, 0.5)}
+    if spread:
+        out["shape_error_p25"] = _quantile(whole, 0.25)
+        out["shape_error_p75"] = _quantile(whole, 0.75)
+    out["encounter_shape_error_median"] = _quantile(met, 0.5)
+    out["encounter_shape_error_p90"] = _quantile(met, 0.9)
+    return out
+
+
 def speed_bins(fractions, n_bins: int) -> np.ndarray:
     """`n_bins` equal-width bin edges over the obstacle speed fractions.
 
@@ -164,10 +186,14 @@ def summary_tables(df) -> dict[str, Any]:
 
     * `controllers`: per controller, runs, failures, collision rate with its Wilson
       interval, obstacle and robot collision rates, minimum clearance quantiles, tracking
-      and formation error, the share of runs that used slack or a fallback, solve time;
-    * `speed`: collision rate and clearance per obstacle-speed bin and controller (when
-      the study draws encounters);
-    * `by_KEY`: per value of every varied setting (horizon, `tau`, weights, solver, ...);
+      and formation error, shape error (`vompc_edu.metrics.shape_error`: the median over
+      runs of its mean over the run, and the median and 90th percentile over runs with an
+      encounter of its largest value during encounters), the share of runs with an
+      encounter, with slack or with a fallback, solve time;
+    * `speed`: collision rate, clearance and shape error per obstacle-speed bin and
+      controller (when the study draws encounters);
+    * `by_KEY`: per value of every varied setting (horizon, `tau`, weights, solver, ...),
+      with the tracking and shape errors' medians and interquartile ranges;
     * `solvers`: solve-time statistics per solver actually used;
     * `failures`: failed runs per error message.
     """
@@ -195,6 +221,8 @@ def summary_tables(df) -> dict[str, Any]:
                 "clearance_median": _quantile(g["min_obstacle_clearance"], 0.5),
                 "tracking_error_median": _quantile(g["mean_tracking_error"], 0.5),
                 "formation_error_median": _quantile(g["final_formation_error"], 0.5),
+                **_shape_columns(g),
+                "runs_with_encounter": float((_column(g, "encounter_samples") > 0).sum()) / n,
                 "runs_with_slack": float((g["steps_with_slack"] > 0).sum()) / n,
                 "runs_with_fallback": float((g["fallbacks"] > 0).sum()) / n,
                 "solve_time_median_ms": 1e3 * _quantile(g["solve_time_median"], 0.5),
@@ -225,6 +253,7 @@ def summary_tables(df) -> dict[str, Any]:
                 row.update(_rate_columns(g))
                 row["clearance_median"] = _quantile(g["min_obstacle_clearance"], 0.5)
                 row["clearance_p05"] = _quantile(g["min_obstacle_clearance"], 0.05)
+                row.update(_shape_columns(g))
                 rows.append(row)
         tables["speed"] = pd.DataFrame(rows)
 
@@ -243,6 +272,7 @@ def summary_tables(df) -> dict[str, Any]:
                         "tracking_error_median": _quantile(g["mean_tracking_error"], 0.5),
                         "tracking_error_p25": _quantile(g["mean_tracking_error"], 0.25),
                         "tracking_error_p75": _quantile(g["mean_tracking_error"], 0.75),
+                        **_shape_columns(g, spread=True),
                         "solve_time_median_ms": 1e3 * _quantile(g["solve_time_median"], 0.5),
                     }
                 )
@@ -321,6 +351,8 @@ _CONTROLLER_COLUMNS = {
     "clearance_p05": "p5 [m]",
     "clearance_median": "median [m]",
     "tracking_error_median": "tracking error [m]",
+    "shape_error_median": "shape error [m]",
+    "encounter_shape_error_median": "encounter shape max [m]",
     "runs_with_slack": "runs with slack",
     "runs_with_fallback": "runs with fallback",
     "solve_time_median_ms": "solve [ms]",
@@ -415,27 +447,26 @@ def plot_clearance(ok, speed_table, controllers: list[str]):
 
 
 def plot_by_setting(table, key: str, controllers: list[str]):
-    """Tracking error (median and interquartile band) and clearance against one setting."""
-    fig, (ax1, ax2) = _figure(2, width=5.0)
+    """Tracking and shape error (medians, interquartile bands), clearance against a setting."""
+    fig, (ax1, ax2, ax3) = _figure(3, width=4.5)
     for c in controllers:
         g = table[table["controller"] == _label(c)]
         if not len(g):
             continue
         x = g[key].astype(float)
         colour = _COLOURS.get(c)
-        ax1.plot(x, g["tracking_error_median"], marker="o", label=_label(c), color=colour)
-        ax1.fill_between(
-            x, g["tracking_error_p25"], g["tracking_error_p75"], alpha=0.2, color=colour
-        )
-        ax2.plot(x, g["clearance_median"], marker="o", label=_label(c), color=colour)
-    ax1.set_xlabel(key)
+        for ax, name in ((ax1, "tracking_error"), (ax2, "shape_error")):
+            ax.plot(x, g[f"{name}_median"], marker="o", label=_label(c), color=colour)
+            ax.fill_between(x, g[f"{name}_p25"], g[f"{name}_p75"], alpha=0.2, color=colour)
+        ax3.plot(x, g["clearance_median"], marker="o", label=_label(c), color=colour)
     ax1.set_ylabel("mean tracking error [m] (median, IQR)")
-    ax2.set_xlabel(key)
-    ax2.set_ylabel("minimum obstacle clearance [m] (median)")
-    for ax in (ax1, ax2):
+    ax2.set_ylabel("mean shape error [m] (median, IQR)")
+    ax3.set_ylabel("minimum obstacle clearance [m] (median)")
+    for ax in (ax1, ax2, ax3):
+        ax.set_xlabel(key)
         ax.grid(alpha=0.3)
         ax.legend()
-    fig.suptitle(f"Tracking error and clearance against {key}")
+    fig.suptitle(f"Tracking error, shape error and clearance against {key}")
     return fig
 
 
@@ -562,7 +593,12 @@ def make_report(
         "",
         "Collision rate: share of runs in which any pair came closer than the sum of body "
         "radii, with its 95 % Wilson interval; clearance: smallest distance to an obstacle "
-        "minus the two body radii, over the run.",
+        "minus the two body radii, over the run; tracking error: median over runs of the "
+        "robots' mean distance from their slots; shape error: median over runs of the mean "
+        "distance of the robots from the formation placed where it fits them best "
+        "(translation invariant); encounter shape max: median over runs with an encounter "
+        "(a robot within the VO horizon or 1 m of an obstacle) of the largest shape error "
+        "during encounters.",
         "",
         markdown_table(tables["controllers"], _CONTROLLER_COLUMNS),
         "",
@@ -595,6 +631,8 @@ def make_report(
                     "collision_rate": "collision rate",
                     "clearance_median": "clearance [m]",
                     "tracking_error_median": "tracking error [m]",
+                    "shape_error_median": "shape error [m]",
+                    "encounter_shape_error_median": "encounter shape max [m]",
                     "solve_time_median_ms": "solve [ms]",
                 },
             ),

@@ -1029,6 +1029,11 @@ def _flatten_metrics(metrics: dict, log_arrays: Mapping[str, np.ndarray]) -> dic
         out[f"{name}_max"] = _max(metrics[name])
     out.update(
         {
+            "mean_shape_error": metrics["mean_shape_error"],
+            "max_shape_error": metrics["max_shape_error"],
+            "encounter_samples": metrics["encounter_samples"],
+            "encounter_mean_shape_error": metrics["encounter_mean_shape_error"],
+            "encounter_max_shape_error": metrics["encounter_max_shape_error"],
             "max_abs_input": metrics["max_abs_input"],
             "input_bound": metrics["input_bound"],
             "slack_total": metrics["slack_total"],
@@ -1156,6 +1161,7 @@ _INT_COLUMNS = (
     "obstacle_collisions",
     "robot_collisions",
     "collision_samples",
+    "encounter_samples",
     "steps_with_slack",
     "fallbacks",
     "fallback_backend",
@@ -1179,6 +1185,10 @@ _FLOAT_COLUMNS = (
     "final_tracking_error_max",
     "final_formation_error",
     "final_formation_error_max",
+    "mean_shape_error",
+    "max_shape_error",
+    "encounter_mean_shape_error",
+    "encounter_max_shape_error",
     "max_abs_input",
     "input_bound",
     "slack_total",

@@ -127,6 +127,7 @@ def test_run_writes_figures_log_and_metrics(tmp_path, capsys):
     assert captured.err == ""  # no progress bar, no warnings
     assert "paper_formation" in captured.out
     assert "collisions" in captured.out
+    summary_lines = [line for line in captured.out.splitlines() if line.startswith("  ")]
     pngs = sorted(p.name for p in out.glob("*.png"))
     assert pngs == ["inputs.png", "snapshots.png", "tracking_errors.png", "trajectories.png"]
     for name in pngs:
@@ -146,6 +147,14 @@ def test_run_writes_figures_log_and_metrics(tmp_path, capsys):
     assert metrics == json.loads(json.dumps(compute_metrics(loaded).to_dict()))
     assert metrics["scenario"] == "paper_formation"
     assert metrics["duration"] == pytest.approx(5.0)
+    # The summary prints the shape error of the run; the paper's formation meets no obstacle.
+    m = compute_metrics(loaded)
+    printed = {line.split("  ")[1].strip(): line.rsplit("  ", 1)[1] for line in summary_lines}
+    assert m.max_shape_error > 0.1  # the robots start off their formation
+    shape = f"{m.mean_shape_error:.3f} / {m.max_shape_error:.3f}"
+    assert printed["shape error mean / max [m]"] == shape
+    assert printed["encounter shape error mean / max [m]"] == "no encounter"
+    assert metrics["encounter_mean_shape_error"] is None
 
 
 def test_run_accepts_a_scenario_file_and_backend(tmp_path, capsys):

@@ -493,6 +493,18 @@ def metrics_table(metrics: dict, out: Path, name: str) -> Path:
         ("smallest robot distance [m]", lambda m: f"{m.min_robot_distance:.3f}"),
         ("mean tracking error [m]", lambda m: f"{m.mean_tracking_error.mean():.3f}"),
         ("final tracking error [m]", lambda m: f"{m.final_tracking_error.max():.3f}"),
+        (
+            "shape error mean / max [m]",
+            lambda m: f"{m.mean_shape_error:.3f} / {m.max_shape_error:.3f}",
+        ),
+        (
+            "shape error in encounters mean / max [m]",
+            lambda m: (
+                f"{m.encounter_mean_shape_error:.3f} / {m.encounter_max_shape_error:.3f}"
+                if m.encounter_samples
+                else "no encounter"
+            ),
+        ),
         ("largest input [N]", lambda m: f"{m.max_abs_input:.2f}"),
         (
             "slack used [m/s], robot-steps with slack",

@@ -9,9 +9,13 @@ strict: true
 # from build/docs-generated/ as images/ and notebooks/ (see docs/notebooks/index.md).
 hooks:
   - scripts/docs_hooks.py
+  # MathJax is served from the site itself (from a PyPI package), never from a CDN.
+  - scripts/mathjax_hook.py
 
 theme:
   name: material
+  # no web fonts: the site reads the same in a lecture hall with no network
+  font: false
   features:
     - navigation.sections
     - navigation.top
@@ -63,7 +67,7 @@ markdown_extensions:
 
 extra_javascript:
   - javascripts/mathjax.js
-  - https://cdn.jsdelivr.net/npm/mathjax@3/es5/tex-mml-chtml.js
+  - javascripts/mathjax/tex-mml-chtml.js
 
 nav:
   - Home: index.md

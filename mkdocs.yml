@@ -112,3 +112,4 @@ nav:
       - vompc_edu.sweep: api/sweep.md
       - vompc_edu.report: api/report.md
       - vompc_edu.cli: api/cli.md
+      - vompc_edu.exercises: api/exercises.md

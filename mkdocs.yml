@@ -75,6 +75,7 @@ nav:
   - The viewer: viewer.md
   - Theory:
       - theory/index.md
+      - Notation: theory/notation.md
       - Robot model: theory/model.md
       - Velocity obstacles and OCA: theory/velocity-obstacles.md
       - MPC as a QP: theory/mpc-qp.md

@@ -80,23 +80,60 @@ def test_notebook_opens_with_goals_and_math_and_ends_with_exercises(path):
     assert headings[-1] == "## Exercises"
 
 
+SOLUTIONS = ROOT / "notebooks" / "solutions" / "implement_it_yourself.py"
+
+
+def _solution_signatures():
+    tree = ast.parse(SOLUTIONS.read_text())
+    return {
+        node.name: [a.arg for a in node.args.args]
+        for node in tree.body
+        if isinstance(node, ast.FunctionDef) and not node.name.startswith("_")
+    }
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS[:5], ids=IDS[:5])
+def test_notebook_has_an_open_exercise_with_a_checker_and_a_solution_kept_apart(path):
+    """An exercise cell defines a student function (its own name, body left open), passes it to
+    a checker of vompc_edu.exercises; the solution with the same signature lives in
+    notebooks/solutions/, never in the notebook."""
+    cells = [c for c in _cells(path, "code") if "exercise" in c["metadata"].get("tags", [])]
+    assert cells, f"{path.name} has no implement-it-yourself exercise"
+    solutions = _solution_signatures()
+    for cell in cells:
+        tree = ast.parse(_source(cell))
+        functions = [n for n in tree.body if isinstance(n, ast.FunctionDef)]
+        assert len(functions) == 1
+        func = functions[0]
+        assert func.name.startswith("my_")
+        assert any(isinstance(n, ast.Raise) for n in ast.walk(func)), "the body is left open"
+        assert solutions.get(func.name) == [a.arg for a in func.args.args]
+        calls = [
+            n
+            for n in ast.walk(tree)
+            if isinstance(n, ast.Call) and getattr(n.func, "id", "").startswith("check_")
+        ]
+        assert calls, "the cell runs its checker"
+        assert calls[0].args[0].id == func.name
+        import vompc_edu.exercises
+
+        assert hasattr(vompc_edu.exercises, calls[0].func.id)
+
+
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=IDS)
 def test_notebook_uses_the_library_and_redefines_none_of_it(path):
+    """Helpers and the exercises' student functions (`my_...`) have their own names."""
     code = "\n".join(
         "\n".join(line for line in _source(c).splitlines() if not line.lstrip().startswith("%"))
         for c in _cells(path, "code")
     )
     tree = ast.parse(code)
     imported = {
-        node.module
-        for node in ast.walk(tree)
-        if isinstance(node, ast.ImportFrom) and node.module
+        node.module for node in ast.walk(tree) if isinstance(node, ast.ImportFrom) and node.module
     }
     assert any(m.startswith("vompc_edu") for m in imported)
     defined = {
-        node.name
-        for node in ast.walk(tree)
-        if isinstance(node, ast.FunctionDef | ast.ClassDef)
+        node.name for node in ast.walk(tree) if isinstance(node, ast.FunctionDef | ast.ClassDef)
     }
     assert not defined & _library_names(), f"{path.name} redefines {defined & _library_names()}"
 

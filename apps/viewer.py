@@ -1,7 +1,7 @@
 """Open the interactive VO-MPC viewer in the browser (the same as `vompc viewer`).
 
     python apps/viewer.py [SCENARIO_OR_FILE] [--host 127.0.0.1] [--port 8080]
-                          [--controller vompc|mpc|orca]
+                          [--controller vompc|mpc|orca|orca_formation]
 
 Binds 127.0.0.1 by default; any other host exposes the viewer without a login (a warning
 is printed). Stop with Ctrl-C.
@@ -15,13 +15,15 @@ import sys
 
 def main(argv: list[str] | None = None) -> int:
     """Parse the arguments and serve the viewer until Ctrl-C; return the exit code."""
+    from vompc_edu.sim import CONTROLLER_KINDS
+
     parser = argparse.ArgumentParser(
         prog="apps/viewer.py", description="Interactive VO-MPC viewer (viser)."
     )
     parser.add_argument("scenario", nargs="?", default="paper_obstacles")
     parser.add_argument("--host", default="127.0.0.1")
     parser.add_argument("--port", type=int, default=8080)
-    parser.add_argument("--controller", default="vompc", choices=("vompc", "mpc", "orca"))
+    parser.add_argument("--controller", default="vompc", choices=CONTROLLER_KINDS)
     args = parser.parse_args(argv)
 
     from vompc_edu.viewer import run_viewer

@@ -425,6 +425,46 @@ def test_preferred_velocity_pulls_towards_the_slot_and_is_capped():
     assert np.linalg.norm(v) == pytest.approx(0.95 * model.max_speed())
 
 
+def test_formation_coupled_preference_minimises_the_mpc_position_and_formation_terms():
+    model = DoubleIntegrator(mass=1.0, input_bound=(1.0, 1.0), max_speed=1.0)
+    settings = MPCSettings()
+    w = settings.weights
+    offsets = np.array([[0.0, 1.0], [0.0, -1.0], [-1.0, 0.4]])
+    orca = ORCAController(
+        model,
+        settings,
+        LEADER,
+        offset=offsets[0],
+        index=0,
+        neighbours=(1, 2),
+        neighbour_offsets=offsets[1:],
+        formation=True,
+        position_gain=0.4,
+    )
+    positions = np.array([[0.5, 0.2], [0.3, -1.5], [-0.4, 0.1]])
+    team = TeamPlan(np.repeat(positions[:, None], 3, axis=1), np.zeros((3, 3, 2)), np.full(3, 0.15))
+    x = model.make_state(positions[0], [0.0, 0.0])
+    t = 2.0
+    slot = np.array([0.3 * t, 0.0]) + offsets[0]
+    # the target point is the minimiser of w_p |p - slot|^2 + w_f sum_j |p - p_j - d_i + d_j|^2,
+    # found here by least squares on the stacked residuals
+    rows = [np.sqrt(w.position) * np.eye(2)] + [np.sqrt(w.formation) * np.eye(2)] * 2
+    rhs = [np.sqrt(w.position) * slot] + [
+        np.sqrt(w.formation) * (positions[j] + offsets[0] - offsets[j]) for j in (1, 2)
+    ]
+    target = np.linalg.lstsq(np.vstack(rows), np.concatenate(rhs), rcond=None)[0]
+    want = np.array([0.3, 0.0]) + 0.4 * (target - positions[0])
+    np.testing.assert_allclose(orca.preferred_velocity(x, t, team), want, atol=1e-12)
+    # pure ORCA, or no team: the slot alone
+    plain = ORCAController(model, settings, LEADER, offset=offsets[0], position_gain=0.4)
+    np.testing.assert_allclose(
+        plain.preferred_velocity(x, t, team), [0.3, 0.0] + 0.4 * (slot - positions[0])
+    )
+    np.testing.assert_allclose(
+        orca.preferred_velocity(x, t), [0.3, 0.0] + 0.4 * (slot - positions[0])
+    )
+
+
 def test_orca_tracker_reaches_the_chosen_velocity_in_one_period():
     """Double integrator: the input `m (v_des - v) / dt` reaches `v_des` exactly."""
     model = DoubleIntegrator(mass=2.0, input_bound=(1.0, 1.0), max_speed=1.0)

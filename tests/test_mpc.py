@@ -240,6 +240,43 @@ def test_successive_linearisation_converges_to_a_fixed_point(asr):
     assert np.max(np.abs(moved.U - one.inputs)) > 10 * tol
 
 
+def test_globalised_iteration_lowers_the_merit_and_plans_on_the_nonlinear_model(asr):
+    leader = make_leader("line", start=[0.0, 0.0], velocity=[0.2, 0.0])
+    settings = MPCSettings(max_iterations=12, iteration_tol=1e-5)
+    c = VOMPCController(asr, settings, leader, safety_radius=0.3, n_obstacles=1)
+    obstacles = Obstacles([[2.0, 0.1]], [[-0.25, 0.0]], [0.35])
+    x0 = asr.make_state([0.0, 0.0], [0.2, 0.0])
+    merits = []
+    search = c._line_search
+
+    def recording(*args):
+        found, merit, step = search(*args)
+        merits.append((args[3], merit, found is not None))
+        return found, merit, step
+
+    c._line_search = recording
+    res = c.make_step(x0, 0.0, obstacles)
+    assert res.iterations >= 2
+    for before, after, accepted in merits:
+        assert after < before if accepted else after == before
+    # the plan is the nonlinear rollout of its inputs, not the affine model's prediction
+    rolled = asr.rollout(x0, res.inputs, settings.dt, c.substeps)
+    np.testing.assert_allclose(res.states, rolled, atol=1e-12)
+    # and it is no worse than the first QP's plan under the same merit
+    first = VOMPCController(
+        asr, settings.with_changes(max_iterations=1), leader, safety_radius=0.3, n_obstacles=1
+    )
+    # the merit the line search used: rows frozen at the first guess (zero-input rollout)
+    stage, rows = first._stage(x0, 0.0, *first._initial_guess(x0, 0.0), obstacles, None)
+    stage = stage.copy()
+    one = first.make_step(x0, 0.0, obstacles)
+    discs = c.separation_discs(obstacles, None)
+    assert (
+        c._merit(x0, res.inputs, stage, rows, discs)[0]
+        <= c._merit(x0, one.inputs, stage, rows, discs)[0]
+    )
+
+
 # ----------------------------------------------------------------- step result
 
 
@@ -419,7 +456,7 @@ def test_passing_angle_turns_each_row_about_its_boundary_point():
 
 def test_planned_velocities_satisfy_every_row_up_to_the_slack():
     """Responsibility 1 against one obstacle: `n . v_{k+1} <= offset + s` on the plan."""
-    model, c, obstacles = di_with_obstacle()
+    model, c, obstacles = di_with_obstacle(vo_steps=20)  # the paper's rows on every step
     x = model.make_state([0.0, 0.0], [0.3, 0.0])
     dt = c.settings.dt
     min_distance, used_slack = np.inf, 0.0
@@ -440,6 +477,56 @@ def test_planned_velocities_satisfy_every_row_up_to_the_slack():
         min_distance = min(min_distance, float(np.linalg.norm(x[:2] - obstacles.positions[0])))
     # The robot (body radius well inside the 0.3 m safety radius) never touches the disc.
     assert min_distance > 0.3 + 0.1
+
+
+def test_separation_rows_are_tangent_half_planes_of_the_inflated_disc_at_the_guess():
+    model, c, obstacles = di_with_obstacle()
+    s = c.settings
+    N, dt, K = s.horizon, s.dt, s.vo_steps
+    x0 = model.make_state([0.0, 0.0], [0.3, 0.0])
+    stage = c.build_stage(x0, 0.0, obstacles)
+    # First step: the guess is the zero-input rollout, constant velocity for a point mass.
+    guess = x0[:2] + 0.3 * dt * np.arange(N + 1)[:, None] * np.array([1.0, 0.0])
+    centres = obstacles.positions[0] + dt * np.arange(N + 1)[:, None] * obstacles.velocities[0]
+    r = 0.3 + 0.3
+    for k in range(K, N):
+        gap = guess[k + 1] - centres[k + 1]
+        n = gap / np.linalg.norm(gap)
+        move = gap - (guess[k] - centres[k])
+        r_eff = np.sqrt(r**2 + 0.25 * move @ move)
+        # row: -n . p_{k+1} <= -(n . o_{k+1} + r_eff) on the state's position entries
+        np.testing.assert_allclose(stage.G[k, 0, :2], -n, atol=1e-12)
+        np.testing.assert_allclose(stage.G[k, 0, 2:], 0.0, atol=0)
+        assert stage.h[k, 0] == pytest.approx(-(n @ centres[k + 1] + r_eff), abs=1e-12)
+        # at the guess, the row's margin is the distance to the inflated disc
+        margin = stage.h[k, 0] - stage.G[k, 0, :2] @ guess[k + 1]
+        assert margin == pytest.approx(np.linalg.norm(gap) - r_eff, abs=1e-12)
+        # the chord between two samples on the inflated circle keeps the true radius
+        half = 0.5 * np.sqrt(move @ move)
+        assert np.sqrt(r_eff**2 - half**2) == pytest.approx(r, abs=1e-12)
+
+
+def test_planned_positions_keep_the_separation_up_to_the_slack():
+    """Default rows: OCA on the first step, separation beyond; the plan keeps the disc."""
+    model, c, obstacles = di_with_obstacle()
+    s = c.settings
+    x = model.make_state([0.0, 0.0], [0.3, 0.0])
+    dt, N = s.dt, s.horizon
+    closest = np.inf
+    for k in range(40):
+        res = c.make_step(x, k * dt, obstacles)
+        centres, radius = c.separation_discs(obstacles, None)
+        distance = np.linalg.norm(res.positions[1:] - centres[:, 0], axis=1)
+        # every row beyond the first holds up to its slack (the plan is exact for a point
+        # mass), and the largest slack of the source bounds each row's
+        assert np.all(distance[s.vo_steps :] >= radius[0] - res.slack[0] - 1e-7)
+        x = model.step(x, res.input, dt)
+        obstacles = Obstacles(
+            obstacles.positions + dt * obstacles.velocities, obstacles.velocities, obstacles.radii
+        )
+        closest = min(closest, float(np.linalg.norm(x[:2] - obstacles.positions[0])))
+    assert N > s.vo_steps
+    assert closest > 0.3 + 0.1
 
 
 def test_without_obstacle_avoidance_there_are_no_obstacle_rows():

@@ -243,6 +243,9 @@ class ORCAController:
         speed_fraction: float = 0.95,
         selection: str = "rvo2",
         slack_weight: float = 1e4,
+        neighbours: tuple[int, ...] = (),
+        neighbour_offsets=None,
+        formation: bool = False,
         **_unused,
     ) -> None:
         check_controller_arguments(model, settings, leader, safety_radius)
@@ -261,6 +264,15 @@ class ORCAController:
         self.max_speed = speed_fraction * vmax if math.isfinite(vmax) else 1.0
         self.selection = selection
         self.slack_weight = float(slack_weight)
+        if not isinstance(formation, bool):
+            raise ValueError(f"formation must be true or false, got {formation!r}")
+        self.formation = formation
+        self.neighbours = tuple(int(j) for j in neighbours)
+        if neighbour_offsets is None:
+            neighbour_offsets = np.zeros((len(self.neighbours), 2))
+        self.neighbour_offsets = _as_array(
+            neighbour_offsets, (len(self.neighbours), 2), "neighbour_offsets"
+        )
         self._speed_G, self._speed_h = _polygon_speed_limit(self.max_speed)
 
     def reconfigure(self, settings: MPCSettings) -> None:
@@ -275,11 +287,25 @@ class ORCAController:
         """ORCA keeps no plan."""
         return None
 
-    def preferred_velocity(self, x0: np.ndarray, t: float) -> np.ndarray:
-        """`v_pref` [m/s]: leader velocity plus a pull towards the formation slot."""
-        slot = self.leader.position(np.array([t]))[0] + self.offset
+    def preferred_velocity(self, x0: np.ndarray, t: float, team: TeamPlan | None = None):
+        r"""`v_pref` [m/s]: leader velocity plus a pull towards the target point.
+
+        The target is the formation slot $p_r + d_i$; with `formation` it is the point
+        that minimises the MPC's position and formation terms (eqs. 5-6) at this instant,
+        $(w_p (p_r + d_i) + w_f \sum_j (p_j + d_i - d_j)) / (w_p + w_f |\mathcal N_i|)$
+        with the neighbours' measured positions $p_j$: the same coupling as VO-MPC's.
+        """
+        target = self.leader.position(np.array([t]))[0] + self.offset
+        if self.formation and self.neighbours and team is not None:
+            w = self.settings.weights
+            implied = team.positions[list(self.neighbours), 0] + (
+                self.offset[None] - self.neighbour_offsets
+            )
+            total = w.position + w.formation * len(self.neighbours)
+            if total > 0:
+                target = (w.position * target + w.formation * implied.sum(axis=0)) / total
         v = self.leader.velocity(np.array([t]))[0] + self.position_gain * (
-            slot - self.model.position(x0)
+            target - self.model.position(x0)
         )
         speed = float(np.linalg.norm(v))
         return v if speed <= self.max_speed else v * (self.max_speed / speed)
@@ -386,7 +412,7 @@ class ORCAController:
         rows (None without any) and the `perf_counter` time [s] the rows were built at.
         """
         x0, t, obstacles = check_step_arguments(self.model, x0, t, obstacles, team, horizon=0)
-        v_pref = self.preferred_velocity(x0, t)
+        v_pref = self.preferred_velocity(x0, t, team)
         rows = self._rows(x0, obstacles, team)
         built = time.perf_counter()
         if rows is None:

@@ -1,6 +1,6 @@
 """The `vompc` command.
 
-    vompc run SCENARIO_OR_FILE [--controller vompc|mpc|orca] [--solver NAME]
+    vompc run SCENARIO_OR_FILE [--controller vompc|mpc|orca|orca_formation] [--solver NAME]
               [--backend direct|qpsolvers|cvxpy] [--duration S] [--out DIR] [--json FILE]
               [--no-progress]
     vompc scenarios
@@ -86,12 +86,14 @@ def _scheduler_address(text: str) -> str:
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of `vompc` (exposed for the docs and tests)."""
+    from vompc_edu.sim import CONTROLLER_KINDS
+
     parser = _Parser(prog="vompc", description="VO-MPC formation control toolkit.")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     run = sub.add_parser("run", help="run a scenario in closed loop")
     run.add_argument("scenario", help="packaged scenario name or path to a .toml file")
-    run.add_argument("--controller", default="vompc", choices=("vompc", "mpc", "orca"))
+    run.add_argument("--controller", default="vompc", choices=CONTROLLER_KINDS)
     run.add_argument("--solver", default=None, help="solver name (see `vompc solvers`)")
     run.add_argument("--backend", default=None, choices=("direct", "qpsolvers", "cvxpy"))
     run.add_argument("--duration", type=_positive_float, default=None, help="[s]")
@@ -110,7 +112,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="interface to bind; anything but 127.0.0.1 exposes the viewer",
     )
     viewer.add_argument("--port", type=_port, default=8080)
-    viewer.add_argument("--controller", default="vompc", choices=("vompc", "mpc", "orca"))
+    viewer.add_argument("--controller", default="vompc", choices=CONTROLLER_KINDS)
 
     sweep = sub.add_parser("sweep", help="run a parameter sweep or Monte Carlo study on Dask")
     sweep.add_argument("spec", help="packaged study name (e.g. encounters) or a .toml study file")
@@ -165,7 +167,7 @@ def _cmd_run(args) -> int:
         changes["backend"] = args.backend
     if changes:
         settings = settings.with_changes(**changes)
-    if args.controller != "orca":
+    if not args.controller.startswith("orca"):
         names = available_solvers(settings.backend)
         if settings.solver != "auto" and settings.solver not in names:
             origin = "--solver" if args.solver is not None else f"{scenario.source}: mpc.solver"

@@ -552,7 +552,7 @@ class VOMPCController:
             )
             first = min(s.vo_steps, s.horizon)
             if first < s.horizon:
-                self._separation_rows(G, h, first, used, x_next, obstacles, team)
+                self._separation_rows(G, h, first, used, Xg, x_next, obstacles, team)
         stage = StageData(x0, A, B, c, C, e, reference, targets, G, h)
         return stage, rows
 
@@ -588,7 +588,16 @@ class VOMPCController:
         radius += self.safety_radius
         return centres, radius
 
-    def _separation_rows(self, G, h, first, used, x_next, obstacles, team) -> None:
+    def _disc_centres_now(self, obstacles: Obstacles, team: TeamPlan | None, used: int):
+        """`(M, 2)` centres [m] of the sources at the step's time (as `separation_discs`)."""
+        n_obs = len(obstacles) if self.settings.avoid_obstacles else 0
+        out = np.empty((used, 2))
+        out[:n_obs] = obstacles.positions[:n_obs]
+        if used > n_obs:
+            out[n_obs:] = team.positions[self._others(team.n_robots), 0]
+        return out
+
+    def _separation_rows(self, G, h, first, used, Xg, x_next, obstacles, team) -> None:
         r"""Rows `first..N-1`: each source's disc, linearised at the guessed position.
 
         The separation $\|p_{k+1} - o_{k+1}\| \ge r$ is replaced by its tangent half-plane
@@ -599,6 +608,14 @@ class VOMPCController:
         centres, radius = self.separation_discs(obstacles, team)
         o = centres[first:]
         d = x_next[first:, None, :2] - o
+        # the straight path between two samples outside a disc of radius r' stays out of
+        # the disc of radius r when r'^2 >= r^2 + (L/2)^2, L the relative move per step
+        # along the guess: so the rows hold between the samples too
+        now = self._disc_centres_now(obstacles, team, used)
+        previous = np.concatenate([now[None], centres[:-1]])[first:]
+        before = Xg[first:, None, :2] - previous
+        chord = np.sum((d - before) ** 2, axis=-1)
+        radius = np.sqrt(radius[None] ** 2 + 0.25 * chord)
         dist = np.sqrt(np.sum(d * d, axis=-1))
         tiny = dist < MIN_SCALE
         dist[tiny] = 1.0
@@ -606,7 +623,7 @@ class VOMPCController:
         n[tiny] = (1.0, 0.0)  # a guess on the centre: any direction is a tangent
         G[first:, :used, :] = 0.0
         G[first:, :used, :2] = -n
-        h[first:, :used] = -(np.einsum("kmi,kmi->km", n, o) + radius[None])
+        h[first:, :used] = -(np.einsum("kmi,kmi->km", n, o) + radius)
 
     def _sources(self, obstacles: Obstacles, team: TeamPlan | None) -> list[tuple[str, int]]:
         s = self.settings

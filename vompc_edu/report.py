@@ -33,7 +33,12 @@ __all__ = [
     "wilson_interval",
 ]
 
-CONTROLLER_LABELS = {"vompc": "VO-MPC", "orca": "ORCA", "mpc": "MPC without VO"}
+CONTROLLER_LABELS = {
+    "vompc": "VO-MPC",
+    "orca": "ORCA",
+    "mpc": "MPC without VO",
+    "orca_formation": "ORCA with formation coupling",
+}
 """Names of the controller kinds in tables and legends."""
 
 _COLOURS = {"vompc": "tab:blue", "orca": "tab:orange", "mpc": "tab:red"}

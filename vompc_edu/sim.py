@@ -25,7 +25,7 @@ from vompc_edu.settings import MPCSettings
 
 __all__ = ["CONTROLLER_KINDS", "SimLog", "Simulation", "run_scenario"]
 
-CONTROLLER_KINDS = ("vompc", "mpc", "orca")
+CONTROLLER_KINDS = ("vompc", "mpc", "orca", "orca_formation")
 """`"vompc"` the paper's VO-MPC; `"mpc"` the formation MPC without OCA rows; `"orca"` pure
 ORCA with a velocity tracker (the paper's traditional VO)."""
 
@@ -283,18 +283,25 @@ class Simulation:
             "n_obstacles": len(self.obstacles),
             "n_robots": self.n_robots,
         }
-        if self.kind == "orca":
+        neighbour_offsets = np.array([self.scenario.robots[j].offset for j in neighbours]).reshape(
+            -1, 2
+        )
+        if self.kind in ("orca", "orca_formation"):
             return ORCAController(
-                self.model, self.controller_settings(), self.scenario.leader, **common
+                self.model,
+                self.controller_settings(),
+                self.scenario.leader,
+                neighbours=neighbours,
+                neighbour_offsets=neighbour_offsets,
+                formation=self.kind == "orca_formation",
+                **common,
             )
         return VOMPCController(
             self.model,
             self.controller_settings(),
             self.scenario.leader,
             neighbours=neighbours,
-            neighbour_offsets=np.array(
-                [self.scenario.robots[j].offset for j in neighbours]
-            ).reshape(-1, 2),
+            neighbour_offsets=neighbour_offsets,
             **common,
         )
 

@@ -63,6 +63,7 @@ from vompc_edu.scenario import (
     scenario_from_dict,
 )
 from vompc_edu.settings import CostWeights, MPCSettings
+from vompc_edu.sim import CONTROLLER_KINDS
 
 __all__ = [
     "CONTROLLER_KINDS",
@@ -84,8 +85,6 @@ __all__ = [
     "worker_info",
 ]
 
-CONTROLLER_KINDS = ("vompc", "mpc", "orca")
-"""Controller kinds a run may use (as `vompc_edu.sim.CONTROLLER_KINDS`)."""
 
 HASH_FORMAT = 1
 """Version of the hashed run description; bump it when the description changes meaning."""

@@ -316,6 +316,7 @@ def test_orca_step_matches_rvo2_new_velocities():
                 safety_radius=float(r[i]),
                 position_gain=1.0,
                 speed_fraction=1.0,
+                time_horizon=None,  # the settings' tau, the horizon given to RVO2
             )
             x0 = model.make_state(p[i], v[i])
             chosen = orca.choose_velocity(x0, 0.0, obstacles, team)
@@ -509,10 +510,10 @@ def test_orca_rows_are_the_current_state_half_planes():
     assert hp.sources == (("obstacle", 0), ("robot", 1))
     expected = [
         oca_halfplane(
-            [0.0, 0.0], [0.3, 0.0], [2.5, 0.5], [-0.2, 0.0], 0.6, settings.tau, settings.dt, 1.0
+            [0.0, 0.0], [0.3, 0.0], [2.5, 0.5], [-0.2, 0.0], 0.6, orca.time_horizon, settings.dt, 1.0
         ),
         oca_halfplane(
-            [0.0, 0.0], [0.3, 0.0], [1.0, -1.0], [0.0, 0.2], 0.45, settings.tau, settings.dt, 0.5
+            [0.0, 0.0], [0.3, 0.0], [1.0, -1.0], [0.0, 0.2], 0.45, orca.time_horizon, settings.dt, 0.5
         ),
     ]
     for m, e in enumerate(expected):

@@ -493,7 +493,8 @@ def test_separation_rows_are_tangent_half_planes_of_the_inflated_disc_at_the_gue
         gap = guess[k + 1] - centres[k + 1]
         n = gap / np.linalg.norm(gap)
         move = gap - (guess[k] - centres[k])
-        r_eff = np.sqrt(r**2 + 0.25 * move @ move)
+        across = move - (move @ n) * n  # the chord's length across the line of sight
+        r_eff = np.sqrt(r**2 + 0.25 * across @ across)
         # row: -n . p_{k+1} <= -(n . o_{k+1} + r_eff) on the state's position entries
         np.testing.assert_allclose(stage.G[k, 0, :2], -n, atol=1e-12)
         np.testing.assert_allclose(stage.G[k, 0, 2:], 0.0, atol=0)
@@ -501,8 +502,9 @@ def test_separation_rows_are_tangent_half_planes_of_the_inflated_disc_at_the_gue
         # at the guess, the row's margin is the distance to the inflated disc
         margin = stage.h[k, 0] - stage.G[k, 0, :2] @ guess[k + 1]
         assert margin == pytest.approx(np.linalg.norm(gap) - r_eff, abs=1e-12)
-        # the chord between two samples on the inflated circle keeps the true radius
-        half = 0.5 * np.sqrt(move @ move)
+        # a chord of that length across the line of sight, ending on the inflated circle,
+        # dips exactly to the true radius at its middle
+        half = 0.5 * np.sqrt(across @ across)
         assert np.sqrt(r_eff**2 - half**2) == pytest.approx(r, abs=1e-12)
 
 

@@ -44,10 +44,17 @@ from vompc_edu.mpc import (
 )
 from vompc_edu.settings import MPCSettings
 
-__all__ = ["ORCAController", "mpc_without_vo_settings", "orca_velocity"]
+__all__ = ["ORCA_TIME_HORIZON", "ORCAController", "mpc_without_vo_settings", "orca_velocity"]
 
 SELECTIONS = ("rvo2", "l1")
 """Velocity selection rules of `ORCAController`."""
+
+
+ORCA_TIME_HORIZON = 5.0
+"""ORCA's VO horizon `t_h` [s] (RVO2's `timeHorizon`), its own rather than the MPC's `tau`:
+measured best for ORCA on the packaged encounters (median tracking error 0.039 m at 5 s
+against 0.046 m at 2 s, docs/vo-vs-mpc.md), where VO-MPC's rows do best at 2 s. `None`
+takes the settings' `tau`."""
 
 
 def mpc_without_vo_settings(settings: MPCSettings) -> MPCSettings:
@@ -220,7 +227,10 @@ class ORCAController:
 
     Parameters mirror `VOMPCController`; `position_gain` [1/s] sets the preferred velocity
     `v_pref = v_r + k (p_r + d_i - p)`, capped at `v_max = speed_fraction * model.max_speed()`
-    (1 m/s for a model without a top speed). `selection` chooses the velocity rule:
+    (1 m/s for a model without a top speed); with `formation` the slot is replaced by the
+    point that minimises VO-MPC's position and formation terms (`preferred_velocity`, the
+    `orca_formation` controller kind). `time_horizon` is the VO horizon of the rows
+    (`ORCA_TIME_HORIZON`; `None`: the settings' `tau`). `selection` chooses the velocity rule:
 
     * `"rvo2"` (default): RVO2's, `orca_velocity` with the disc `|v| <= v_max`, every
       row relaxed when the rows leave no common velocity (least largest violation).
@@ -246,6 +256,7 @@ class ORCAController:
         neighbours: tuple[int, ...] = (),
         neighbour_offsets=None,
         formation: bool = False,
+        time_horizon: float | None = ORCA_TIME_HORIZON,
         **_unused,
     ) -> None:
         check_controller_arguments(model, settings, leader, safety_radius)
@@ -267,6 +278,14 @@ class ORCAController:
         if not isinstance(formation, bool):
             raise ValueError(f"formation must be true or false, got {formation!r}")
         self.formation = formation
+        if time_horizon is not None and not (
+            isinstance(time_horizon, int | float)
+            and not isinstance(time_horizon, bool)
+            and math.isfinite(time_horizon)
+            and time_horizon > 0
+        ):
+            raise ValueError(f"time_horizon must be positive [s] or None, got {time_horizon!r}")
+        self.time_horizon = None if time_horizon is None else float(time_horizon)
         self.neighbours = tuple(int(j) for j in neighbours)
         if neighbour_offsets is None:
             neighbour_offsets = np.zeros((len(self.neighbours), 2))
@@ -335,7 +354,8 @@ class ORCAController:
         tie = np.array(
             [1.0 if kind == "obstacle" or j > self.index else -1.0 for kind, j in sources]
         )
-        rows = oca_rows(p_a[None], v_a[None], p_b, v_b, radius, s.tau, s.dt, resp, tie=tie)
+        horizon = s.tau if self.time_horizon is None else self.time_horizon
+        rows = oca_rows(p_a[None], v_a[None], p_b, v_b, radius, horizon, s.dt, resp, tie=tie)
         return {
             "normals": rows.normals[None],
             "offsets": rows.offsets[None],

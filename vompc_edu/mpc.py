@@ -608,14 +608,17 @@ class VOMPCController:
         centres, radius = self.separation_discs(obstacles, team)
         o = centres[first:]
         d = x_next[first:, None, :2] - o
-        # the straight path between two samples outside a disc of radius r' stays out of
-        # the disc of radius r when r'^2 >= r^2 + (L/2)^2, L the relative move per step
-        # along the guess: so the rows hold between the samples too
+        # Between two samples the relative position moves along a straight chord; one that
+        # ends on the circle of radius r' dips to sqrt(r'^2 - (L/2)^2) from the centre, L
+        # its length across the line of sight. With r'^2 = r^2 + (L/2)^2 (L from the
+        # guess) the rows hold between the samples too.
         now = self._disc_centres_now(obstacles, team, used)
         previous = np.concatenate([now[None], centres[:-1]])[first:]
-        before = Xg[first:, None, :2] - previous
-        chord = np.sum((d - before) ** 2, axis=-1)
-        radius = np.sqrt(radius[None] ** 2 + 0.25 * chord)
+        move = d - (Xg[first:, None, :2] - previous)
+        dist0 = np.sqrt(np.sum(d * d, axis=-1))
+        along = np.sum(move * d, axis=-1) / np.where(dist0 > MIN_SCALE, dist0, 1.0)
+        across = np.maximum(np.sum(move * move, axis=-1) - along * along, 0.0)
+        radius = np.sqrt(radius[None] ** 2 + 0.25 * across)
         dist = np.sqrt(np.sum(d * d, axis=-1))
         tiny = dist < MIN_SCALE
         dist[tiny] = 1.0

@@ -94,8 +94,11 @@ class MPCSettings:
     """`N`: number of prediction steps."""
     dt: float = 0.5
     """Control period `t_s` [s]; also the period of the discretised dynamics."""
-    tau: float = 5.0
-    """VO time horizon `t_h` of eq. (11) [s]."""
+    tau: float = 2.0
+    """VO time horizon `t_h` of eq. (11) [s]. The paper gives none; 2 s (four control
+    periods) measured best with the default rows (docs/vo-vs-mpc.md): a longer horizon
+    makes the first row forbid velocities that the plan would turn away from in time, and
+    with two obstacles at once the rows then leave no reachable velocity."""
     weights: CostWeights = field(default_factory=CostWeights)
     avoid_obstacles: bool = True
     """Add the OCA rows of eq. (13) for every obstacle; off gives the paper's scenario-1 MPC."""

@@ -510,10 +510,24 @@ def test_orca_rows_are_the_current_state_half_planes():
     assert hp.sources == (("obstacle", 0), ("robot", 1))
     expected = [
         oca_halfplane(
-            [0.0, 0.0], [0.3, 0.0], [2.5, 0.5], [-0.2, 0.0], 0.6, orca.time_horizon, settings.dt, 1.0
+            [0.0, 0.0],
+            [0.3, 0.0],
+            [2.5, 0.5],
+            [-0.2, 0.0],
+            0.6,
+            orca.time_horizon,
+            settings.dt,
+            1.0,
         ),
         oca_halfplane(
-            [0.0, 0.0], [0.3, 0.0], [1.0, -1.0], [0.0, 0.2], 0.45, orca.time_horizon, settings.dt, 0.5
+            [0.0, 0.0],
+            [0.3, 0.0],
+            [1.0, -1.0],
+            [0.0, 0.2],
+            0.45,
+            orca.time_horizon,
+            settings.dt,
+            0.5,
         ),
     ]
     for m, e in enumerate(expected):

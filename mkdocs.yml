@@ -87,6 +87,7 @@ nav:
   - Robustness: robustness.md
   - Benchmarks: benchmarks.md
   - Sweeps and Monte Carlo studies: sweeps.md
+  - When does VO-MPC beat VO?: vo-vs-mpc.md
   - Reproducing the paper: reproducing.md
   - Notebooks:
       - notebooks/index.md

@@ -139,8 +139,7 @@ def run_recording(name: str):
 
     units = []
     for i, controller in enumerate(sim.controllers):
-        if controller.settings.max_iterations != 1:
-            raise RuntimeError("recording assumes one QP per control step")
+        # with several QPs per step, the last one's stage is kept (each call overwrites)
         controller.solver.solve = recorder(i, controller.solver.solve)
         units.append(controller.solver)
     records = []

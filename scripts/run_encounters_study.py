@@ -6,7 +6,7 @@
 The sweep resumes: a rerun only executes missing runs, so this also refreshes the docs from
 results already computed. Figures are copied to docs/images/STUDY-*.png and the report's
 tables replace the text between the `<!-- STUDY-report:start -->` and `:end -->` markers
-in docs/sweeps.md.
+in docs/sweeps.md (or the page given with --page).
 """
 
 from __future__ import annotations
@@ -31,6 +31,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--workers", type=int, default=None)
     parser.add_argument("--scheduler", default=None)
     parser.add_argument("--docs", type=Path, default=ROOT / "docs")
+    parser.add_argument("--page", default="sweeps.md", help="docs page with the markers")
     args = parser.parse_args(argv)
 
     spec = load_spec(args.study)
@@ -51,7 +52,7 @@ def main(argv: list[str] | None = None) -> int:
     # the report's own title becomes a sub-section of the docs page
     body = re.sub(r"^# .*\n", "", text, count=1)
     body = re.sub(r"^## ", "#### ", body, flags=re.M)
-    page = args.docs / "sweeps.md"
+    page = args.docs / args.page
     content = page.read_text("utf-8")
     if f"<!-- {spec.name}-report:start -->" not in content:
         print(f"{page}: no markers for {spec.name}; report left in {report.markdown}")

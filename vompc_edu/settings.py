@@ -127,8 +127,12 @@ class MPCSettings:
     """Horizon steps, from the first, that carry the OCA rows of eq. (13) (`N` or more: all,
     as in the paper). Beyond them each obstacle and robot gets a position-space separation
     row instead, linearised at the guessed position (`VOMPCController._separation_rows`)."""
-    max_iterations: int = 1
-    """QPs per control step: 1 is the real-time iteration; more iterate the linearisation."""
+    max_iterations: int = 3
+    """Most QPs per control step: 1 is the real-time iteration; more iterate the
+    linearisation (with `line_search`) until the input changes by less than
+    `iteration_tol`. Three measured within 0.1 % of the converged iteration's closed-loop
+    cost on scenario 2 and the packaged encounters, where one QP was 11 % above it on
+    scenario 2 (docs/theory/successive-linearisation.md)."""
     freeze_rows: bool = True
     """Keep the OCA half-planes of a step's first linearisation through its later
     iterations (only the dynamics and the world velocity are re-linearised), so that the

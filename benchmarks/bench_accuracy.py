@@ -45,41 +45,14 @@ import numpy as np  # noqa: E402
 from benchmarks.peers import RobotConfig, asr_rk4_casadi, casadi_available, oca_for  # noqa: E402
 from benchmarks.problems import paper_scenario, shifted_guess  # noqa: E402
 from benchmarks.timing import markdown_table  # noqa: E402
-from vompc_edu.metrics import compute_metrics  # noqa: E402
+from vompc_edu.metrics import closed_loop_cost, compute_metrics  # noqa: E402
 from vompc_edu.mpc import HalfPlaneRows, StepResult  # noqa: E402
 from vompc_edu.sim import Simulation  # noqa: E402
 
-__all__ = ["CasadiNMPC", "closed_loop_cost", "run"]
+__all__ = ["CasadiNMPC", "closed_loop_cost", "run"]  # closed_loop_cost: vompc_edu.metrics
 
 NMPC_IPOPT = {"tol": 1e-8, "max_iter": 300, "print_level": 0, "sb": "yes"}
 """IPOPT options of the nonlinear MPC."""
-
-
-def closed_loop_cost(log, scenario, settings) -> dict[str, float]:
-    """`J` of the module docstring and its terms, from a `SimLog`."""
-    a = log.arrays()
-    w = settings.weights
-    model = scenario.build_model()
-    states, inputs, slots, times = a["states"], a["inputs"], a["slots"], a["times"]
-    K = inputs.shape[0]
-    x = states[1 : K + 1]
-    pos = x[..., :2]
-    vel = model.world_velocity(x)
-    v_ref = scenario.leader.velocity(times[1 : K + 1])
-    offsets = np.asarray(log.meta["offsets"], dtype=float)
-    terms = {
-        "position": w.position * float(np.sum((pos - slots[1 : K + 1]) ** 2)),
-        "velocity": w.velocity * float(np.sum((vel - v_ref[:, None, :]) ** 2)),
-        "formation": 0.0,
-        "regularisation": w.regularisation * float(np.sum(model.stage_regularisation() * x**2)),
-        "input": w.input * float(np.sum(inputs**2)),
-    }
-    for i, nb in enumerate(log.meta["neighbours"]):
-        for j in nb:
-            rel = pos[:, i] - pos[:, j] - (offsets[i] - offsets[j])
-            terms["formation"] += w.formation * float(np.sum(rel**2))
-    terms["total"] = sum(terms.values())
-    return terms
 
 
 class CasadiNMPC:

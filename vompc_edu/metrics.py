@@ -25,6 +25,7 @@ import numpy as np
 __all__ = [
     "ENCOUNTER_MARGIN",
     "Metrics",
+    "closed_loop_cost",
     "closest_approach",
     "compute_metrics",
     "encounter_mask",
@@ -611,3 +612,41 @@ def compute_metrics(log, encounter_margin: float = ENCOUNTER_MARGIN) -> Metrics:
         solve_time_max=float(np.max(solve_time)) if solve_time.size else math.nan,
         build_time_median=float(np.median(build_time)) if build_time.size else math.nan,
     )
+
+
+def closed_loop_cost(log, scenario, settings) -> dict[str, float]:
+    r"""The closed-loop cost of a run, and its terms.
+
+    Keys `total`, `position`, `velocity`, `formation`, `regularisation`, `input`: the stage
+    cost of `vompc_edu.settings` on what happened rather than on a plan,
+
+    $$ J = \sum_{k=1}^{K} \sum_i \big( w_p \|p_{ik} - (p_r + d_i)\|^2 + w_v \|v_{ik} - v_r\|^2
+       + w_f \sum_j \|p_{ik} - p_{jk} - (d_i - d_j)\|^2 + w_g\, g^T x_{ik}^2 \big)
+       + \sum_{k=0}^{K-1} \sum_i w_u \|\tau_{ik}\|^2 $$
+
+    at the control instants, with the weights of `settings` (no terminal weight, no slack):
+    one number to compare controllers by on the same scenario.
+    """
+    a = log.arrays()
+    w = settings.weights
+    model = scenario.build_model()
+    states, inputs, slots, times = a["states"], a["inputs"], a["slots"], a["times"]
+    K = inputs.shape[0]
+    x = states[1 : K + 1]
+    pos = x[..., :2]
+    vel = model.world_velocity(x)
+    v_ref = scenario.leader.velocity(times[1 : K + 1])
+    offsets = np.asarray(log.meta["offsets"], dtype=float)
+    terms = {
+        "position": w.position * float(np.sum((pos - slots[1 : K + 1]) ** 2)),
+        "velocity": w.velocity * float(np.sum((vel - v_ref[:, None, :]) ** 2)),
+        "formation": 0.0,
+        "regularisation": w.regularisation * float(np.sum(model.stage_regularisation() * x**2)),
+        "input": w.input * float(np.sum(inputs**2)),
+    }
+    for i, nb in enumerate(log.meta["neighbours"]):
+        for j in nb:
+            rel = pos[:, i] - pos[:, j] - (offsets[i] - offsets[j])
+            terms["formation"] += w.formation * float(np.sum(rel**2))
+    terms["total"] = sum(terms.values())
+    return terms

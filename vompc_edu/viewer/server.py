@@ -9,6 +9,7 @@ exposes the viewer beyond this machine.
 from __future__ import annotations
 
 import contextlib
+import logging
 import sys
 import threading
 import time
@@ -17,7 +18,14 @@ from vompc_edu.scenario import Scenario, load_scenario
 from vompc_edu.sim import CONTROLLER_KINDS, Simulation
 from vompc_edu.viewer.app import FRAME_PERIOD, ViewerApp
 
-__all__ = ["LOCAL_HOSTS", "ViewerLoop", "exposure_warning", "make_server", "run_viewer"]
+__all__ = [
+    "LOCAL_HOSTS",
+    "HandshakeOneLine",
+    "ViewerLoop",
+    "exposure_warning",
+    "make_server",
+    "run_viewer",
+]
 
 LOCAL_HOSTS = ("127.0.0.1", "localhost", "::1")
 """Hosts that keep the viewer on this machine."""
@@ -42,11 +50,52 @@ def _refuse_share_url(*_args, **_kwargs) -> None:
     return None
 
 
+class HandshakeOneLine(logging.Filter):
+    """Turns websockets' "opening handshake failed" traceback into one line.
+
+    A bare TCP connection to the port (a health check, a port scan, a tab closed while it
+    connects) fails the websocket handshake, which websockets logs with the whole exception
+    chain (about 30 lines). The record keeps its level and logger; its message becomes
+    `vompc viewer: handshake failed from HOST:PORT: REASON` and the traceback is dropped.
+    """
+
+    PREFIX = "vompc viewer: handshake failed"
+
+    def filter(self, record: logging.LogRecord) -> bool:  # noqa: D102
+        if record.msg != "opening handshake failed" or not record.exc_info:
+            return True
+        exc = record.exc_info[1]
+        reasons = []
+        while exc is not None and len(reasons) < 2:
+            text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            if text not in reasons:
+                reasons.append(text)
+            exc = exc.__cause__ or exc.__context__
+        peer = ""
+        with contextlib.suppress(Exception):
+            host, port = record.websocket.remote_address[:2]  # type: ignore[attr-defined]
+            peer = f" from {host}:{port}"
+        # the error and its direct cause: what failed, and what the peer sent
+        record.msg = f"{self.PREFIX}{peer}: {': '.join(reasons) or 'unknown'}"
+        record.args = ()
+        record.exc_info = None
+        record.exc_text = None
+        return True
+
+
+def _quiet_handshake_errors() -> None:
+    """Install `HandshakeOneLine` on websockets' server logger (once)."""
+    logger = logging.getLogger("websockets.server")
+    if not any(isinstance(f, HandshakeOneLine) for f in logger.filters):
+        logger.addFilter(HandshakeOneLine())
+
+
 def make_server(host: str = "127.0.0.1", port: int = 8080, *, verbose: bool = False):
     """A `viser.ViserServer` on `host:port` (port 0 picks a free one), share links disabled.
 
     The share button is hidden, and a share request sent by a browser anyway is answered
-    with nothing: the server's handler calls `request_share_url`, replaced here.
+    with nothing: the server's handler calls `request_share_url`, replaced here. A failed
+    websocket handshake is logged in one line (`HandshakeOneLine`).
     """
     import viser
 
@@ -54,6 +103,7 @@ def make_server(host: str = "127.0.0.1", port: int = 8080, *, verbose: bool = Fa
         raise ValueError(f"host must be a non-empty string, got {host!r}")
     if isinstance(port, bool) or not isinstance(port, int) or not 0 <= port <= 65535:
         raise ValueError(f"port must lie in 0..65535, got {port!r}")
+    _quiet_handshake_errors()
     server = viser.ViserServer(host=host, port=port, label="vompc-edu", verbose=verbose)
     server.request_share_url = _refuse_share_url  # type: ignore[method-assign]
     server.gui.configure_theme(

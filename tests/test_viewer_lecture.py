@@ -21,7 +21,8 @@ def test_a_bare_tcp_connection_logs_one_line_and_the_server_keeps_serving():
         from vompc_edu.viewer.client import HeadlessClient
         server = make_server("127.0.0.1", 0)
         port = server.get_port()
-        for payload in (b"", b"hello\\r\\n\\r\\n", b"GET / HTTP/1.1\\r\\nUpgrade: websocket\\r\\n\\r\\n"):
+        upgrade = b"GET / HTTP/1.1\\r\\nUpgrade: websocket\\r\\n\\r\\n"
+        for payload in (b"", b"hello\\r\\n\\r\\n", upgrade):
             c = socket.create_connection(("127.0.0.1", port))
             c.sendall(payload)
             time.sleep(0.3)

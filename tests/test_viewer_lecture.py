@@ -7,7 +7,10 @@ import subprocess
 import sys
 import textwrap
 
+import numpy as np
 import pytest
+
+from vompc_edu.palette import robot_rgb
 
 pytest.importorskip("viser")
 
@@ -43,3 +46,177 @@ def test_a_bare_tcp_connection_logs_one_line_and_the_server_keeps_serving():
     assert "Traceback" not in out.stderr
     assert "invalid HTTP request line: hello" in out.stderr
     assert "served True" in out.stdout
+
+
+# ------------------------------------------------------------------ palette and legend
+def test_the_figures_draw_each_robot_in_the_colour_the_viewer_gives_it():
+    from matplotlib.colors import to_rgb
+
+    from vompc_edu.plots import plot_trajectories
+    from vompc_edu.scenario import load_scenario
+    from vompc_edu.sim import run_scenario
+    from vompc_edu.viewer.scene import robot_color
+
+    log = run_scenario(load_scenario("six_robots"), duration=0.5)
+    fig = plot_trajectories(log)
+    lines = {line.get_label(): line for line in fig.axes[0].get_lines()}
+    for i, name in enumerate(log.meta["robots"]):
+        np.testing.assert_allclose(
+            to_rgb(lines[name].get_color()), np.array(robot_color(i)) / 255, atol=1 / 255
+        )
+
+
+def test_the_legend_names_each_robot_in_its_colour_and_its_checkbox_hides_it(app):
+    from vompc_edu.palette import LEGEND, hex_color, legend_rgb
+
+    html = app.gui.legend.content
+    for i, robot in enumerate(app.scenario.robots):
+        assert f"color:{hex_color(robot_rgb(i))}" in html
+        assert robot.name in html
+    for key, _mark, _text in LEGEND:
+        assert hex_color(legend_rgb(key)) in html
+    assert app.gui.legend_folder.visible
+    app.gui.show_legend.value = False
+    app.tick()
+    assert not app.gui.legend_folder.visible
+
+
+# ------------------------------------------------------------------------ framing
+def _pixels(points, position, look_at, w=1280.0, h=800.0, fov=75.0 * np.pi / 180):
+    """Pinhole projection of plane points seen straight down from `position` [px]."""
+    altitude = position[2]
+    rho = (h / 2) / (altitude * np.tan(fov / 2))
+    p = np.asarray(points, dtype=float).reshape(-1, 2)
+    return np.column_stack(
+        [w / 2 + rho * (p[:, 0] - look_at[0]), h / 2 - rho * (p[:, 1] - look_at[1])]
+    )
+
+
+def _scene_points(app):
+    sc = app.scenario
+    pts = [np.array([r.position for r in sc.robots]), np.asarray(app._leader_path)]
+    if sc.obstacles:
+        pts.append(np.array([o.position for o in sc.obstacles]))
+    x0, y0, x1, y1 = app.scene.vspace.bounds()
+    pts.append(np.array([[x0, y0], [x1, y1]]))
+    return np.concatenate(pts)
+
+
+@pytest.mark.parametrize("name", ["six_robots", "crowd", "paper_obstacles"])
+def test_the_first_view_shows_robots_obstacles_path_and_panel_clear_of_panel_and_toasts(name):
+    from vompc_edu.viewer import ViewerApp, make_server
+    from vompc_edu.viewer.framing import PANEL_PX, TOAST_PX
+
+    server = make_server("127.0.0.1", 0)
+    try:
+        app = ViewerApp(server, name)
+        cam = server.initial_camera
+        px = _pixels(_scene_points(app), np.asarray(cam.position), np.asarray(cam.look_at))
+    finally:
+        server.stop()
+    assert np.all(px[:, 0] >= 0)
+    assert np.all(px[:, 0] <= 1280 - PANEL_PX)
+    assert np.all(px[:, 1] >= TOAST_PX)
+    assert np.all(px[:, 1] <= 800)
+    # and it is a close fit, not a far-away camera: the box spans most of the free part
+    span = px.max(axis=0) - px.min(axis=0)
+    assert span[0] >= 0.8 * (1280 - PANEL_PX) or span[1] >= 0.8 * (800 - TOAST_PX)
+
+
+def test_fit_view_frames_where_the_robots_are_now(app):
+    from vompc_edu.viewer.framing import PANEL_PX, TOAST_PX
+
+    for _ in range(20):
+        app.request("step")
+        app.tick()
+    frame = app.frame
+    position, look_at = app.camera_pose(None, app.scenario_bounds(now=True))
+    pts = np.vstack([frame.positions, frame.obstacle_positions])
+    px = _pixels(pts, position, look_at)
+    assert np.all((px[:, 0] >= 0) & (px[:, 0] <= 1280 - PANEL_PX))
+    assert np.all((px[:, 1] >= TOAST_PX) & (px[:, 1] <= 800))
+    app.request("fit_view")  # with no client connected: nothing to move, no error
+    app.tick()
+    assert app.message == ""
+
+
+# ------------------------------------------------------------- velocity-space panel
+def test_clipping_keeps_exactly_the_points_inside_both_shapes():
+    from vompc_edu.viewer.drawing import polygon_distance
+    from vompc_edu.viewer.vspace import clip_polygon_to_box, clip_segment_to_box
+
+    rng = np.random.default_rng(3)
+    lo, hi = np.array([-1.0, -1.0]), np.array([1.0, 1.0])
+    for _ in range(20):
+        ang = np.sort(rng.uniform(0, 2 * np.pi, 7))
+        poly = rng.uniform(-0.5, 0.5, 2) + rng.uniform(0.5, 2.5) * np.column_stack(
+            [np.cos(ang), np.sin(ang)]
+        )
+        clipped = clip_polygon_to_box(poly, lo, hi)
+        q = rng.uniform(-2.5, 2.5, (300, 2))
+        in_box = np.all((q >= lo) & (q <= hi), axis=1)
+        in_poly = np.array([polygon_distance(poly, p) == 0.0 for p in q])
+        in_clip = (
+            np.array([polygon_distance(clipped, p) == 0.0 for p in q])
+            if clipped.shape[0] >= 3
+            else np.zeros(len(q), bool)
+        )
+        # points within 1e-9 of an edge may go either way
+        near = np.array([min(polygon_distance(poly, p), 1.0) < 1e-6 for p in q]) | (
+            np.min(np.abs(np.abs(q) - 1.0), axis=1) < 1e-6
+        )
+        assert np.array_equal((in_box & in_poly)[~near], in_clip[~near])
+        a, b = rng.uniform(-3, 3, (2, 2))
+        seg = clip_segment_to_box(a, b, lo, hi)
+        t = np.linspace(0, 1, 401)[:, None]
+        inside = np.all(np.abs(a + t * (b - a)) <= 1.0, axis=1)
+        if seg is None:
+            assert not inside[1:-1].any()
+        else:
+            assert np.all(np.abs(seg) <= 1.0 + 1e-12)
+            # the clipped ends lie on the segment a b
+            for end in seg:
+                d = b - a
+                assert abs(d[0] * (end - a)[1] - d[1] * (end - a)[0]) < 1e-9
+
+
+def _to_velocity(app, points):
+    panel = app.scene.vspace
+    E = 1.5 * app.frame.vmax
+    return (np.asarray(points) - panel.center) * E / panel.half
+
+
+def test_the_panel_draws_the_library_rows_and_chosen_velocity_of_the_selected_robot(app):
+    for _ in range(40):  # into the encounter, where cones and rows reach the window
+        app.request("step")
+        app.tick()
+    i = app.options.selected
+    result = app.results[i]
+    hp = result.halfplanes
+    drawn = app.scene.last_drawn
+    assert "/vspace" in app.scene.nodes
+    assert app.scene.nodes.nodes["/vspace"].visible
+    lines = [m for m in range(hp.used) if f"/vspace/oca/{m}/line" in drawn]
+    assert lines, "no half-plane in the window"
+    for m in lines:
+        v = _to_velocity(app, drawn[f"/vspace/oca/{m}/line"])
+        np.testing.assert_allclose(v @ hp.normals[0, m], hp.offsets[0, m], atol=1e-9)
+    chosen = app.sim.model.world_velocity(np.asarray(result.states)[1])
+    np.testing.assert_allclose(_to_velocity(app, drawn["/vspace/chosen"]), chosen, atol=1e-9)
+    pref = app.scenario.leader.velocity(np.array([app.sim.t + app.sim.dt])).reshape(-1, 2)[0]
+    np.testing.assert_allclose(_to_velocity(app, drawn["/vspace/preferred"]), pref, atol=1e-9)
+    app.gui.show_vspace.value = False
+    app.tick()
+    assert not app.scene.nodes.nodes["/vspace"].visible
+
+
+def test_the_panel_cone_moves_with_an_edited_obstacle_velocity(app):
+    j = 0
+    apex = app.scene.last_drawn[f"/vspace/vo/{j}/apex"].copy()
+    v0 = app.sim.obstacles.velocities[j].copy()
+    dv = np.array([0.1, -0.05])
+    app.gui.obs_velocity.value = tuple(float(x) for x in v0 + dv)
+    app.tick()
+    moved = app.scene.last_drawn[f"/vspace/vo/{j}/apex"]
+    K = app.scene.vspace.half / (1.5 * app.frame.vmax)
+    np.testing.assert_allclose(moved - apex, K * dv, atol=1e-9)

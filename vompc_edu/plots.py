@@ -14,6 +14,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Circle, FancyArrowPatch
 
 from vompc_edu.metrics import Metrics, compute_metrics
+from vompc_edu.palette import ROBOT_RGB, hex_color, obstacle_hex
 
 __all__ = [
     "draw_arrow",
@@ -29,16 +30,8 @@ __all__ = [
     "velocity_axes",
 ]
 
-ROBOT_COLOURS = (
-    "tab:blue",
-    "tab:orange",
-    "tab:green",
-    "tab:purple",
-    "tab:brown",
-    "tab:pink",
-    "tab:olive",
-    "tab:cyan",
-)
+ROBOT_COLOURS = tuple(hex_color(c) for c in ROBOT_RGB)
+"""Robot colours as `#rrggbb`, those of the viewer (`vompc_edu.palette`)."""
 
 
 def draw_velocity_obstacle(
@@ -147,10 +140,11 @@ def _draw_scene(ax, log, upto: int | None = None, discs_at: int | None = None) -
     if obs.ndim == 3 and obs.shape[1]:
         upto_obs = obs if upto is None else obs[: upto + 1]
         for j in range(obs.shape[1]):
-            ax.plot(upto_obs[:, j, 0], upto_obs[:, j, 1], color="0.4", lw=1, ls="-.")
+            c = obstacle_hex(j)
+            ax.plot(upto_obs[:, j, 0], upto_obs[:, j, 1], color=c, lw=1, ls="-.")
             if np.all(np.isfinite(obs[k, j])):
                 r = a["obstacle_radii"][k, j]
-                ax.add_patch(Circle(obs[k, j], r, color="0.3", alpha=0.5))
+                ax.add_patch(Circle(obs[k, j], r, color=c, alpha=0.6))
                 ax.annotate(
                     f"obstacle {j + 1}",
                     obs[k, j],

@@ -59,7 +59,10 @@ from vompc_edu.scenario import (
 from vompc_edu.settings import BACKEND_NAMES, CostWeights
 from vompc_edu.sim import CONTROLLER_KINDS, SAMPLES_PER_PERIOD, SimLog, Simulation
 from vompc_edu.viewer.drawing import RobotOverlay, overlay_from_result
+from vompc_edu.viewer.framing import fit_camera, union_bounds
+from vompc_edu.viewer.legend import legend_html
 from vompc_edu.viewer.scene import Frame, ViewerScene, ViewOptions, robot_color
+from vompc_edu.viewer.vspace import panel_placement
 
 __all__ = ["ViewerApp"]
 
@@ -96,8 +99,6 @@ MAX_TIME_LIMIT_GUI = 60.0
 """Largest solver time limit the GUI accepts [s]."""
 WORKER_IDLE = 2.0
 """Wall time after which an idle solve worker thread ends (a new job starts another) [s]."""
-PANEL_PX = 420.0
-"""Width of viser's GUI panel (`control_width="large"`) [px], kept clear by the camera."""
 
 _WEIGHT_FIELDS = ("position", "velocity", "formation", "input", "slack")
 _VIEW_FIELDS = (
@@ -109,6 +110,8 @@ _VIEW_FIELDS = (
     "show_unreachable",
     "show_horizons",
     "show_trails",
+    "show_legend",
+    "show_vspace",
 )
 _MPC_FIELDS = (
     "horizon",
@@ -136,7 +139,7 @@ _FIELD_ORDER = (
 _VIEW_ONLY_FIELDS = frozenset({"speed", "time", "robot", "obstacle", "scale", *_VIEW_FIELDS})
 """Fields that never touch the simulation: applied even while a late job holds it."""
 _VIEW_ONLY_ACTIONS = frozenset(
-    {"play", "pause", "toggle_play", "live", "scrub", "export_toml", "export_log"}
+    {"play", "pause", "toggle_play", "live", "scrub", "export_toml", "export_log", "fit_view"}
 )
 """Actions that never change the simulation: done even while a late job holds it."""
 
@@ -512,6 +515,13 @@ class ViewerApp:
             g.show_horizons = gui.add_checkbox("Predicted horizons", True)
             g.show_trails = gui.add_checkbox("Trails", True)
             g.scale = gui.add_number("Scale [m per m/s]", 4.0, step=0.5)
+            g.show_vspace = gui.add_checkbox(
+                "Velocity-space panel", True, hint="The selected robot's v_x, v_y plane"
+            )
+            g.show_legend = gui.add_checkbox("Legend", True)
+            g.fit_view = gui.add_button("Fit view", hint="Frame robots, obstacles and path")
+        with gui.add_folder("Legend") as g.legend_folder:
+            g.legend = gui.add_html(legend_html())
         with gui.add_folder("Obstacles"):
             g.obstacle = gui.add_dropdown("Obstacle", options=("-",))
             g.obs_position = gui.add_vector2("Position [m]", (0.0, 0.0), step=0.1)
@@ -559,6 +569,7 @@ class ViewerApp:
             ("remove_obstacle", "remove_obstacle"),
             ("export_toml", "export_toml"),
             ("export_log", "export_log"),
+            ("fit_view", "fit_view"),
         ):
             getattr(g, key).on_click(lambda event, _a=action: self.request(_a, client=event.client))
         g.upload.on_upload(self._on_upload)
@@ -643,11 +654,11 @@ class ViewerApp:
     ) -> tuple[np.ndarray, np.ndarray]:
         """Top-down camera `(position, look_at)` [m] fitting `bounds` beside the GUI panel.
 
-        `bounds` `(xmin, ymin, xmax, ymax)` defaults to the scenario: the robots' start,
-        the obstacles' start and the leader's whole path. The camera looks straight down
-        from a point a hair south of the target, so +x is right and +y up on screen.
+        `bounds` `(xmin, ymin, xmax, ymax)` defaults to `scenario_bounds`; the page size and
+        field of view are the client's when it has reported its camera (see
+        `vompc_edu.viewer.framing.fit_camera`: the GUI panel and the toasts stay clear).
         """
-        xmin, ymin, xmax, ymax = self.scenario_bounds() if bounds is None else bounds
+        bounds = self.scenario_bounds() if bounds is None else bounds
         width_px, height_px, fov = 1280.0, 800.0, 75.0 * math.pi / 180
         if client is not None:
             # a camera not reported yet raises AssertionError in viser
@@ -656,30 +667,45 @@ class ViewerApp:
                 if cam.image_width and cam.image_height:
                     width_px, height_px = float(cam.image_width), float(cam.image_height)
                 fov = float(cam.fov)
-        panel_px = min(PANEL_PX, 0.45 * width_px)
-        free_px = max(width_px - panel_px, 0.3 * width_px)
-        tan_half = math.tan(fov / 2)
-        # pixels per metre at altitude a: (height_px / 2) / (a tan(fov / 2))
-        altitude = max(
-            (xmax - xmin) * (height_px / 2) / (tan_half * free_px),
-            (ymax - ymin) * (height_px / 2) / (tan_half * 0.92 * height_px),
-            1.0,
-        )
-        px_per_m = (height_px / 2) / (altitude * tan_half)
-        cx = (xmin + xmax) / 2 + (panel_px / 2) / px_per_m
-        cy = (ymin + ymax) / 2
-        return np.array([cx, cy - 1e-3 * altitude, altitude]), np.array([cx, cy, 0.0])
+        return fit_camera(bounds, width_px, height_px, fov)
 
-    def scenario_bounds(self, margin: float = 1.0) -> tuple[float, float, float, float]:
-        """`(xmin, ymin, xmax, ymax)` [m] of the robots' and obstacles' start and the path."""
+    def world_bounds(self, margin: float = 1.0, now: bool = False):
+        """`(xmin, ymin, xmax, ymax)` [m] of the robots, the obstacles and the leader's path.
+
+        The robots' and obstacles' start, or with `now` their positions in the drawn frame.
+        """
         sc = self.scenario
-        pts = [np.array([r.position for r in sc.robots], dtype=float).reshape(-1, 2)]
-        pts.append(np.asarray(self._leader_path, dtype=float).reshape(-1, 2))
-        if sc.obstacles:
-            pts.append(np.array([o.position for o in sc.obstacles], dtype=float))
-        allp = np.concatenate(pts)
+        frame = self.frame if now else None
+        if frame is not None:
+            pts = [frame.positions, frame.obstacle_positions]
+        else:
+            pts = [np.array([r.position for r in sc.robots], dtype=float)]
+            if sc.obstacles:
+                pts.append(np.array([o.position for o in sc.obstacles], dtype=float))
+        pts.append(np.asarray(self._leader_path, dtype=float))
+        allp = np.concatenate([np.asarray(p, dtype=float).reshape(-1, 2) for p in pts])
+        allp = allp[np.all(np.isfinite(allp), axis=1)]
         lo, hi = allp.min(axis=0) - margin, allp.max(axis=0) + margin
         return float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])
+
+    def scenario_bounds(self, margin: float = 1.0, now: bool = False):
+        """`world_bounds` and, when shown, the velocity-space panel beside them [m]."""
+        panel = self._scene.vspace.bounds() if self.options.show_vspace else None
+        return union_bounds(self.world_bounds(margin, now), panel)
+
+    def fit_view(self, client=None) -> None:
+        """Frame the robots and obstacles now, the leader's path and the panel.
+
+        For `client` (its own camera), or for every connected client.
+        """
+        bounds = self.scenario_bounds(now=True)
+        clients = [client] if client is not None else list(self.server.get_clients().values())
+        for c in clients:
+            position, look_at = self.camera_pose(c, bounds)
+            with warnings.catch_warnings(), contextlib.suppress(Exception):
+                warnings.filterwarnings("ignore", "Queued a .* on a closed connection")
+                c.camera.position = position
+                c.camera.look_at = look_at
 
     # ------------------------------------------------------------- GUI writing
     def _write(self, handle, **props) -> None:
@@ -800,12 +826,15 @@ class ViewerApp:
                 for j in sim.formation.neighbours(i)
             }
         )
+        self._scene.vspace.place(*panel_placement(self.world_bounds()))
         position, look_at = self.camera_pose()
         self.server.initial_camera.position = position
         self.server.initial_camera.look_at = look_at
         self._set_results(results)
         self._sync_gui_to_state()
         self._make_plots()
+        names = tuple(r.name for r in scenario.robots)
+        self._write(self.gui.legend, content=legend_html(names, vspace=True))
         self._dirty = True
         self._editor_dirty = True
         self._scene._grid_extent = None
@@ -1124,6 +1153,8 @@ class ViewerApp:
             self._offer(
                 f"{self.scenario.name}_{self.controller}_log.npz", buffer.getvalue(), client
             )
+        elif action == "fit_view":
+            self.fit_view(client)
         elif action == "upload":
             self._upload(args[0], args[1], client)
         elif action == "load":
@@ -1506,7 +1537,17 @@ class ViewerApp:
             leader_path=self._leader_path,
             robot_trails=robot_trails,
             obstacle_trails=obstacle_trails,
+            preferred_velocities=self._preferred_velocities(float(rec["times"][k])),
         )
+
+    def _preferred_velocities(self, t: float) -> np.ndarray:
+        """`(n, 2)` the tracking cost's reference velocity [m/s] at `t + dt`.
+
+        Every slot moves with the leader (eq. 14's references), so each robot's preferred
+        velocity is the leader's velocity at the step the first rows constrain.
+        """
+        v = np.asarray(self.scenario.leader.velocity(np.array([t + self.sim.dt])), dtype=float)
+        return np.repeat(v.reshape(-1, 2)[:1], self.sim.n_robots, axis=0)
 
     def _trails(self, k: int, names: tuple[str, ...]):
         """Robot samples up to step `k`; obstacle positions per step, NaN where broken.
@@ -1547,8 +1588,10 @@ class ViewerApp:
         """
         rec = self.sim.log.records
         track = self._tracks.get(name)
-        if track is None or track["serial"] != self._log_serial or not (
-            track["first"] <= first and track["upto"] <= k
+        if (
+            track is None
+            or track["serial"] != self._log_serial
+            or not (track["first"] <= first and track["upto"] <= k)
         ):
             track = {"serial": self._log_serial, "first": first, "upto": first, "last": None}
             track["steps"], track["points"] = [], []
@@ -1618,6 +1661,7 @@ class ViewerApp:
             ),
         )
         self._write(g.live, disabled=frame.live)
+        self._write(g.legend_folder, visible=self.options.show_legend)
         self._write(g.readout, content=self._readout(frame))
         if self._editor_dirty:
             self._sync_obstacle_editor()

@@ -20,6 +20,7 @@ Node names (`i` a robot, `j` an obstacle, `m` a half-plane source of robot `i`):
 /vo/{i}                    robot i's velocity-space overlay; /speed, /speed/label, /planned
 /vo/{i}/{m}                VO cone of source m: /fill, /edge, /vrel, /escape
 /oca/{i}/{m}               OCA half-plane of source m: /line, /shade, /later
+/vspace/...                the selected robot's velocity-space panel (`vspace`)
 ```
 """
 
@@ -33,6 +34,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from vompc_edu.palette import OBSTACLE_RGB, ROBOT_RGB, ROLE_RGB, obstacle_rgb, robot_rgb
 from vompc_edu.viewer.drawing import (
     VO_ARC_POINTS,
     RobotOverlay,
@@ -47,36 +49,12 @@ from vompc_edu.viewer.drawing import (
     unit_circle_segments,
     vo_polygon,
 )
+from vompc_edu.viewer.vspace import VelocityPanel
 
 __all__ = ["COLORS", "Frame", "NodeRegistry", "ViewOptions", "ViewerScene"]
 
-COLORS = {
-    "robots": [
-        (31, 119, 180),
-        (44, 160, 44),
-        (148, 103, 189),
-        (23, 190, 207),
-        (188, 189, 34),
-        (140, 86, 75),
-        (227, 119, 194),
-        (127, 127, 127),
-    ],
-    "obstacles": [
-        (255, 127, 14),
-        (140, 86, 75),
-        (204, 121, 167),
-        (188, 150, 34),
-        (230, 85, 13),
-        (102, 102, 102),
-    ],
-    "safety": (214, 39, 40),
-    "forbidden": (214, 39, 40),
-    "slack": (227, 26, 196),
-    "escape": (20, 20, 20),
-    "leader": (120, 120, 120),
-    "link": (170, 170, 170),
-    "grid": (200, 200, 200),
-}
+COLORS = {"robots": list(ROBOT_RGB), "obstacles": list(OBSTACLE_RGB), **ROLE_RGB}
+"""The shared palette of `vompc_edu.palette`, by role."""
 
 # drawing heights [m] so the flat layers do not fight for depth
 Z = {
@@ -104,16 +82,10 @@ MAX_TRAIL_POINTS = 2000
 """Longest trail drawn (oldest points dropped) [points]."""
 
 
-def robot_color(i: int) -> tuple[int, int, int]:
-    """Colour of robot `i` (cycled)."""
-    palette = COLORS["robots"]
-    return palette[i % len(palette)]
-
-
-def obstacle_color(j: int) -> tuple[int, int, int]:
-    """Colour of obstacle `j` (cycled); its VO cone has the same colour."""
-    palette = COLORS["obstacles"]
-    return palette[j % len(palette)]
+robot_color = robot_rgb
+"""Colour of robot `i` (cycled), the one of the matplotlib figures."""
+obstacle_color = obstacle_rgb
+"""Colour of obstacle `j` (cycled); its VO cone has the same colour."""
 
 
 def _darker(color, amount: float) -> tuple[int, int, int]:
@@ -250,6 +222,10 @@ class ViewOptions:
     whole disc allowed)."""
     show_horizons: bool = True
     show_trails: bool = True
+    show_legend: bool = True
+    """Show the legend in the GUI panel."""
+    show_vspace: bool = True
+    """Draw the velocity-space panel of the selected robot beside the world."""
     scale: float = 4.0
     """Velocity drawing scale $S$ [m per m/s]: 1 m/s is drawn as `scale` metres."""
     update_trails: bool = True
@@ -286,6 +262,8 @@ class Frame:
     """`(samples, n, 2)` [m] positions up to this instant."""
     obstacle_trails: list[np.ndarray] = field(default_factory=list)
     """Per obstacle `(k, 2)` [m]; NaN rows break the line (absent, or moved by hand)."""
+    preferred_velocities: np.ndarray | None = None
+    """`(n, 2)` each robot's preferred (reference) velocity [m/s], for the panel."""
 
     @property
     def n_robots(self) -> int:
@@ -314,6 +292,8 @@ class ViewerScene:
         self.last_drawn: dict[str, np.ndarray] = {}
         """World geometry of the last frame by node name (for tests and the benchmark)."""
         self._hold: set[int] = set()
+        self.vspace = VelocityPanel(self)
+        """The velocity-space panel beside the world (`vompc_edu.viewer.vspace`)."""
 
     # ------------------------------------------------------------------ factories
     def _frame(self, name: str):
@@ -454,6 +434,7 @@ class ViewerScene:
         if options.update_trails:
             self._draw_trails(frame, options)
         self._draw_overlays(frame, options)
+        self.vspace.draw(frame, options, self.last_drawn)
 
     def _draw_grid(self, frame: Frame) -> None:
         pts = [frame.positions, frame.slots, frame.leader_path]

@@ -1,7 +1,8 @@
 """Open the interactive VO-MPC viewer in the browser (the same as `vompc viewer`).
 
     python apps/viewer.py [SCENARIO_OR_FILE] [--host 127.0.0.1] [--port 8080]
-                          [--controller vompc|mpc|orca]
+                          [--controller vompc|mpc|orca] [--mode shared|present|sandbox]
+                          [--max-sandboxes N]
 
 Binds 127.0.0.1 by default; any other host exposes the viewer without a login (a warning
 is printed). Stop with Ctrl-C.
@@ -22,12 +23,21 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--host", default="127.0.0.1")
     parser.add_argument("--port", type=int, default=8080)
     parser.add_argument("--controller", default="vompc", choices=("vompc", "mpc", "orca"))
+    parser.add_argument("--mode", default="shared", choices=("shared", "present", "sandbox"))
+    parser.add_argument("--max-sandboxes", type=int, default=8)
     args = parser.parse_args(argv)
 
     from vompc_edu.viewer import run_viewer
 
     try:
-        return run_viewer(args.scenario, host=args.host, port=args.port, controller=args.controller)
+        return run_viewer(
+            args.scenario,
+            host=args.host,
+            port=args.port,
+            controller=args.controller,
+            mode=args.mode,
+            max_sandboxes=args.max_sandboxes,
+        )
     except ValueError as exc:  # ScenarioError is a ValueError
         print(f"viewer: error: {str(exc).splitlines()[0]}", file=sys.stderr)
         return 2

@@ -15,6 +15,16 @@ from vompc_edu.palette import robot_rgb
 pytest.importorskip("viser")
 
 
+def test_cli_viewer_refuses_an_unknown_mode_and_a_zero_bound_in_one_line(capsys):
+    from vompc_edu.cli import main
+
+    assert main(["viewer", "--mode", "lecture"]) == 2
+    assert "invalid choice: 'lecture'" in capsys.readouterr().err
+    assert main(["viewer", "--mode", "sandbox", "--max-sandboxes", "0"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert "max sandboxes must be a positive integer" in err[-1]
+
+
 def test_a_bare_tcp_connection_logs_one_line_and_the_server_keeps_serving():
     # the terminal is the oracle: what a lecturer sees when a port scanner knocks
     script = textwrap.dedent(
@@ -220,3 +230,118 @@ def test_the_panel_cone_moves_with_an_edited_obstacle_velocity(app):
     moved = app.scene.last_drawn[f"/vspace/vo/{j}/apex"]
     K = app.scene.vspace.half / (1.5 * app.frame.vmax)
     np.testing.assert_allclose(moved - apex, K * dv, atol=1e-9)
+
+
+# ------------------------------------------------------------------------- modes
+@pytest.fixture
+def hub_of():
+    """Serve a `SessionHub` in a mode, with its loop; stopped after the test."""
+    from vompc_edu.scenario import load_scenario
+    from vompc_edu.viewer import HubLoop, SessionHub, make_server
+
+    made = []
+
+    def make(mode: str, **kw):
+        server = make_server("127.0.0.1", 0)
+        hub = SessionHub(server, load_scenario("paper_obstacles"), mode=mode, **kw)
+        loop = HubLoop(hub)
+        loop.start()
+        made.append((server, loop))
+        return hub
+
+    yield make
+    for server, loop in made:
+        loop.stop()
+        server.stop()
+
+
+def _wait(predicate, timeout=20.0):
+    import time
+
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        assert time.monotonic() < deadline, "condition not met in time"
+        time.sleep(0.05)
+
+
+def test_present_mode_refuses_a_watcher_edit_and_applies_the_presenter_one(hub_of):
+    from vompc_edu.viewer.client import HeadlessClient
+
+    hub = hub_of("present", passcode="424242")
+    app = hub.app
+    port = hub.server.get_port()
+    with HeadlessClient(port) as first:
+        _wait(lambda: len(hub._panels) == 1)
+        (presenter_id,) = hub._panels
+        with HeadlessClient(port) as watcher:
+            _wait(lambda: len(hub._panels) == 2)
+            v0 = app.sim.obstacles.velocities[0].copy()
+            watcher.set_value(app.gui.obs_velocity, (0.3, 0.1))
+            _wait(lambda: app.refused_edits == 1)
+            with app.lock:
+                np.testing.assert_array_equal(app.sim.obstacles.velocities[0], v0)
+            # both pages end on the presenter's state
+            for page in (first, watcher):
+                assert page.wait_for(lambda p=page: p.value(app.gui.obs_velocity) == list(v0))
+            panel = hub._panels[presenter_id]
+            first.set_value(panel.code, "000000")
+            first.set_value(panel.enter, True)
+            _wait(lambda: hub._tries.get(presenter_id) == 1)
+            assert not hub.presenters
+            first.set_value(panel.code, "424242")
+            first.set_value(panel.enter, True)
+            _wait(lambda: hub.presenters == {presenter_id})
+            first.set_value(app.gui.obs_velocity, (0.3, 0.1))
+            _wait(lambda: np.allclose(app.sim.obstacles.velocities[0], (0.3, 0.1)))
+            assert watcher.wait_for(lambda: watcher.value(app.gui.obs_velocity) == [0.3, 0.1])
+            assert app.refused_edits == 1
+
+
+@pytest.mark.slow
+def test_sandboxes_are_private_bounded_and_freed_when_their_page_leaves(hub_of):
+    import gc
+    import tracemalloc
+    import weakref
+
+    from vompc_edu.viewer.client import HeadlessClient
+
+    hub = hub_of("sandbox", max_sandboxes=2)
+    port = hub.server.get_port()
+    a, b, c = (HeadlessClient(port) for _ in range(3))
+    try:
+        _wait(lambda: len(hub.sandboxes) + len(hub.watchers) == 3)
+        assert len(hub.sandboxes) == 2
+        assert len(hub.watchers) == 1
+        first, second = (hub.sandboxes[k] for k in sorted(hub.sandboxes))
+        v0 = first.sim.obstacles.velocities.copy()
+        page = a if hub.session_of(min(hub.sandboxes)) is first else b
+        page.set_value(first.gui.obs_velocity, (0.3, 0.1))
+        _wait(lambda: np.allclose(first.sim.obstacles.velocities[0], (0.3, 0.1)))
+        np.testing.assert_array_equal(second.sim.obstacles.velocities, v0)
+        (watching,) = hub.watchers.values()
+        c.set_value(watching.gui.obs_velocity, (0.3, 0.1))
+        _wait(lambda: watching.refused_edits == 1)
+        np.testing.assert_array_equal(watching.sim.obstacles.velocities, v0)
+    finally:
+        for page in (a, b, c):
+            page.close()
+    _wait(lambda: not hub.sandboxes and not hub.watchers)
+    gc.collect()
+    tracemalloc.start()
+    try:
+        base = tracemalloc.get_traced_memory()[0]
+        refs, held = [], []
+        for _ in range(20):
+            with HeadlessClient(port):
+                _wait(lambda: len(hub.sandboxes) == 1)
+                refs.append(weakref.ref(next(iter(hub.sandboxes.values()))))
+                gc.collect()
+                held.append(tracemalloc.get_traced_memory()[0] - base)
+            _wait(lambda: not hub.sandboxes)
+        gc.collect()
+        left = tracemalloc.get_traced_memory()[0] - base
+    finally:
+        tracemalloc.stop()
+    assert all(r() is None for r in refs)  # every sandbox freed
+    # what stays after 20 sandboxes came and went is a small part of what one holds
+    assert left < 0.25 * np.median(held)

@@ -5,7 +5,8 @@
               [--no-progress]
     vompc scenarios
     vompc solvers
-    vompc viewer [SCENARIO_OR_FILE] [--host H] [--port P]
+    vompc viewer [SCENARIO_OR_FILE] [--host H] [--port P] [--controller vompc|mpc|orca]
+                 [--mode shared|present|sandbox] [--max-sandboxes N]
     vompc sweep STUDY_OR_FILE [--scheduler ADDRESS] [--workers N] [--out DIR]
                 [--format parquet|csv] [--limit N] [--dry-run] [--no-progress]
     vompc report DIR [--out DIR]
@@ -111,6 +112,16 @@ def build_parser() -> argparse.ArgumentParser:
     )
     viewer.add_argument("--port", type=_port, default=8080)
     viewer.add_argument("--controller", default="vompc", choices=("vompc", "mpc", "orca"))
+    viewer.add_argument(
+        "--mode",
+        default="shared",
+        choices=("shared", "present", "sandbox"),
+        help="shared: every page edits one session; present: a passcode makes a presenter, "
+        "the rest watch; sandbox: a session per page",
+    )
+    viewer.add_argument(
+        "--max-sandboxes", type=_count, default=8, help="most sandboxes at once (sandbox mode)"
+    )
 
     sweep = sub.add_parser("sweep", help="run a parameter sweep or Monte Carlo study on Dask")
     sweep.add_argument("spec", help="packaged study name (e.g. encounters) or a .toml study file")
@@ -220,7 +231,14 @@ def _cmd_solvers(_args) -> int:
 def _cmd_viewer(args) -> int:
     from vompc_edu.viewer import run_viewer
 
-    return run_viewer(args.scenario, host=args.host, port=args.port, controller=args.controller)
+    return run_viewer(
+        args.scenario,
+        host=args.host,
+        port=args.port,
+        controller=args.controller,
+        mode=args.mode,
+        max_sandboxes=args.max_sandboxes,
+    )
 
 
 def _cmd_sweep(args) -> int:

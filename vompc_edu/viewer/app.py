@@ -139,9 +139,25 @@ _FIELD_ORDER = (
 _VIEW_ONLY_FIELDS = frozenset({"speed", "time", "robot", "obstacle", "scale", *_VIEW_FIELDS})
 """Fields that never touch the simulation: applied even while a late job holds it."""
 _VIEW_ONLY_ACTIONS = frozenset(
-    {"play", "pause", "toggle_play", "live", "scrub", "export_toml", "export_log", "fit_view"}
+    {
+        "play",
+        "pause",
+        "toggle_play",
+        "live",
+        "scrub",
+        "export_toml",
+        "export_log",
+        "fit_view",
+        "refused_drag",
+    }
 )
 """Actions that never change the simulation: done even while a late job holds it."""
+_NO_EDIT_ACTIONS = frozenset({"export_toml", "export_log", "fit_view", "refused_drag"})
+"""Actions any page may ask for, whoever may edit."""
+
+
+WATCHER_REFUSAL = "this page watches: only the presenter edits"
+"""What a page that may not edit is told when it tries."""
 
 
 class Refused(ValueError):
@@ -290,6 +306,13 @@ class ViewerApp:
         One of `vompc_edu.sim.CONTROLLER_KINDS`.
     simulation
         An already built `Simulation` of `scenario` (skips building a second one).
+    may_edit
+        `may_edit(client) -> bool`: whether an edit from `client` is applied (default: every
+        client's is). A refused edit changes nothing and every page is sent the kept value;
+        the camera, Fit view and the exports are no edits. Calls from Python
+        (`client=None`) are always applied.
+    wake
+        The event set by every callback (a loop serving several apps passes one for all).
     """
 
     def __init__(
@@ -299,6 +322,8 @@ class ViewerApp:
         controller: str = "vompc",
         *,
         simulation: Simulation | None = None,
+        may_edit=None,
+        wake: threading.Event | None = None,
     ) -> None:
         if isinstance(scenario, str):
             scenario = load_scenario(scenario)
@@ -307,8 +332,16 @@ class ViewerApp:
                 f"controller must be one of {', '.join(CONTROLLER_KINDS)}, got {controller!r}"
             )
         self.server = server
-        self.wake = threading.Event()
+        self.wake = threading.Event() if wake is None else wake
         """Set by every callback so the loop thread ticks at once."""
+        self.may_edit = may_edit
+        self.refused_edits = 0
+        """Edits refused because their client may not edit (see `may_edit`)."""
+        self.closed = False
+        """Set by `close`: the session is let go and `tick` does nothing."""
+        self.disabled_writes = 0
+        """Times a control was disabled or enabled for every page (a per-page lock is then
+        sent again)."""
         self._state_lock = threading.RLock()
         self._inbox_lock = threading.Lock()
         self._fields: dict[str, object] = {}
@@ -360,6 +393,18 @@ class ViewerApp:
         self.tick()
 
     # =================================================================== public API
+    def show_banner(self, text: str) -> None:
+        """Show `text` at the top of the GUI panel ("" hides it)."""
+        self._write(self.gui.banner, content=f"**{text}**" if text else "", visible=bool(text))
+
+    def close(self) -> None:
+        """Let go of the session (its page has left): no more ticks, handles dropped."""
+        with self._state_lock:
+            self.playing = False
+            self.closed = True
+            self._scene.nodes.nodes.clear()
+            self._scene.last_drawn = {}
+
     @property
     def scene(self) -> ViewerScene:
         """The drawn scene (node registry and last drawn geometry)."""
@@ -446,6 +491,8 @@ class ViewerApp:
         """
         now = time.perf_counter() if now is None else float(now)
         with self._state_lock:
+            if self.closed:
+                return False
             try:
                 return self._tick(now)
             except Exception as exc:  # the server keeps running whatever happens
@@ -491,6 +538,7 @@ class ViewerApp:
         gui = self.server.gui
         g = SimpleNamespace()
         self.gui = g
+        g.banner = gui.add_markdown("", visible=False)
         g.message = gui.add_markdown("", visible=False)
         with gui.add_folder("Run"):
             g.play = gui.add_button("Play", hint="Play or pause the closed loop")
@@ -633,6 +681,11 @@ class ViewerApp:
 
     def _on_gizmo(self, j: int, event) -> None:
         phase = getattr(event, "phase", "update")
+        if not self._allowed(getattr(event, "client", None)):
+            if phase == "end":  # the gizmo goes back for every page
+                self._scene.set_dragging(j, False)
+                self.request("refused_drag", client=event.client)
+            return
         pos = np.asarray(event.target.position, dtype=float)
         with self._inbox_lock:
             self._drags[j] = (float(pos[0]), float(pos[1]))
@@ -719,6 +772,8 @@ class ViewerApp:
                 except (AttributeError, TypeError, ValueError):
                     pass
                 setattr(handle, key, value)
+                if key == "disabled":
+                    self.disabled_writes += 1
         finally:
             self._local.writing = False
             if "value" in props:
@@ -740,6 +795,25 @@ class ViewerApp:
             self._write(g.message, content=f"**{text}**", visible=True)
         else:
             self._write(g.message, visible=False)
+
+    def _allowed(self, client) -> bool:
+        """Whether an edit from `client` is applied (see `may_edit`)."""
+        return client is None or self.may_edit is None or bool(self.may_edit(client))
+
+    def _refuse_field(self, key: str, client) -> None:
+        """Put back the value a refused client typed into `key`, on every page."""
+        handle = getattr(self.gui, key)
+        known = self._known_values.get(id(handle), handle.value)
+        self._write(handle, value=known)
+        _resend_value(handle)
+        self._refuse_watcher(client)
+        self._dirty = True
+
+    def _refuse_watcher(self, client) -> None:
+        """Tell `client` (only) that its edit was refused: it may watch, not edit."""
+        self.refused_edits += 1
+        with contextlib.suppress(Exception):  # a closed connection must not stop the loop
+            client.add_notification("Refused", WATCHER_REFUSAL, auto_close_seconds=6.0, color="red")
 
     def _refuse(self, text: str, client=None) -> None:
         self._show_message(f"Refused: {text}")
@@ -1033,7 +1107,10 @@ class ViewerApp:
             if self._job is not None and key not in _VIEW_ONLY_FIELDS:
                 held_fields[key] = fields_[key]
                 continue
-            self._apply_field(key, fields_[key])
+            if self._allowed(fields_[key]):
+                self._apply_field(key, fields_[key])
+            else:
+                self._refuse_field(key, fields_[key])
         held_drags: dict[int, tuple[float, float]] = {}
         for j, xy in drags.items():
             if self._job is not None:
@@ -1113,6 +1190,9 @@ class ViewerApp:
     def _do_action(self, action: str, args: tuple, client) -> bool:
         """Do one queued action; `False` when it must wait for a late job (kept queued)."""
         g = self.gui
+        if action not in _NO_EDIT_ACTIONS and not self._allowed(client):
+            self._refuse_watcher(client)
+            return True
         if action in ("play", "toggle_play", "pause"):
             play = (not self.playing) if action == "toggle_play" else action == "play"
             self.playing = play
@@ -1155,6 +1235,9 @@ class ViewerApp:
             )
         elif action == "fit_view":
             self.fit_view(client)
+        elif action == "refused_drag":
+            self._refuse_watcher(client)
+            self._dirty = True
         elif action == "upload":
             self._upload(args[0], args[1], client)
         elif action == "load":

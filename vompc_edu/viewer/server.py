@@ -17,6 +17,7 @@ import time
 from vompc_edu.scenario import Scenario, load_scenario
 from vompc_edu.sim import CONTROLLER_KINDS, Simulation
 from vompc_edu.viewer.app import FRAME_PERIOD, ViewerApp
+from vompc_edu.viewer.sessions import DEFAULT_MAX_SANDBOXES, MODES, HubLoop, SessionHub
 
 __all__ = [
     "LOCAL_HOSTS",
@@ -150,12 +151,21 @@ def run_viewer(
     port: int = 8080,
     controller: str = "vompc",
     open_for: float | None = None,
+    mode: str = "shared",
+    max_sandboxes: int = DEFAULT_MAX_SANDBOXES,
+    passcode: str | None = None,
 ) -> int:
     """Serve the viewer on `host:port` until Ctrl-C (or for `open_for` seconds); exit code 0.
 
     The scenario (a name, a `.toml` path or a `Scenario`) and the controller are checked
     before the server starts: a bad one raises `ScenarioError` / `ValueError` with one line.
+    `mode` is one of `sessions.MODES` (see `SessionHub`); in `present` mode the passcode
+    (`passcode`, or six random digits) is printed.
     """
+    if mode not in MODES:
+        raise ValueError(f"mode must be one of {', '.join(MODES)}, got {mode!r}")
+    if isinstance(max_sandboxes, bool) or not isinstance(max_sandboxes, int) or max_sandboxes < 1:
+        raise ValueError(f"max sandboxes must be a positive integer, got {max_sandboxes!r}")
     if controller not in CONTROLLER_KINDS:
         raise ValueError(
             f"controller must be one of {', '.join(CONTROLLER_KINDS)}, got {controller!r}"
@@ -170,17 +180,26 @@ def run_viewer(
     if warning:
         print(warning, file=sys.stderr, flush=True)
     server = make_server(host, port)
-    loop: ViewerLoop | None = None
+    loop: ViewerLoop | HubLoop | None = None
     try:
-        app = ViewerApp(server, sc, controller)
-        loop = ViewerLoop(app)
+        if mode == "shared":
+            loop = ViewerLoop(ViewerApp(server, sc, controller))
+        else:
+            hub = SessionHub(
+                server, sc, controller, mode=mode, max_sandboxes=max_sandboxes, passcode=passcode
+            )
+            loop = HubLoop(hub)
         loop.start()
         shown = "127.0.0.1" if host in ("0.0.0.0", "::") else host
         print(
-            f"vompc viewer: {sc.name} ({controller}) at http://{shown}:{server.get_port()}"
-            "  (Ctrl-C to stop)",
+            f"vompc viewer: {sc.name} ({controller}, {mode} mode) at "
+            f"http://{shown}:{server.get_port()}  (Ctrl-C to stop)",
             flush=True,
         )
+        if mode == "present":
+            print(f"vompc viewer: presenter passcode {hub.passcode}", flush=True)
+        elif mode == "sandbox":
+            print(f"vompc viewer: at most {max_sandboxes} sandboxes at once", flush=True)
         deadline = None if open_for is None else time.monotonic() + float(open_for)
         while deadline is None or time.monotonic() < deadline:
             time.sleep(0.2 if deadline is None else min(0.2, max(0.0, deadline - time.monotonic())))

@@ -345,3 +345,11 @@ def test_sandboxes_are_private_bounded_and_freed_when_their_page_leaves(hub_of):
     assert all(r() is None for r in refs)  # every sandbox freed
     # what stays after 20 sandboxes came and went is a small part of what one holds
     assert left < 0.25 * np.median(held)
+
+
+def test_no_obstacle_wears_a_robot_colour_or_a_role_colour():
+    from vompc_edu.palette import OBSTACLE_RGB, ROBOT_RGB, ROLE_RGB
+
+    taken = np.array([*ROBOT_RGB, ROLE_RGB["forbidden"], ROLE_RGB["slack"]], dtype=float)
+    for c in OBSTACLE_RGB:
+        assert np.min(np.abs(taken - np.array(c)).max(axis=1)) >= 40, c

@@ -39,13 +39,14 @@ ROBOT_RGB: tuple[RGB, ...] = (
 
 OBSTACLE_RGB: tuple[RGB, ...] = (
     (255, 127, 14),
-    (140, 86, 75),
-    (204, 121, 167),
-    (188, 150, 34),
-    (230, 85, 13),
+    (166, 118, 29),
+    (230, 171, 2),
+    (217, 95, 2),
     (102, 102, 102),
+    (191, 129, 45),
 )
-"""Obstacle colours, cycled; an obstacle's VO cone has its colour."""
+"""Obstacle colours (oranges and browns, none a robot's), cycled; an obstacle's VO cone
+has its colour."""
 
 ROLE_RGB: dict[str, RGB] = {
     "safety": (214, 39, 40),

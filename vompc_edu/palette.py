@@ -42,7 +42,7 @@ OBSTACLE_RGB: tuple[RGB, ...] = (
     (166, 118, 29),
     (230, 171, 2),
     (217, 95, 2),
-    (102, 102, 102),
+    (120, 60, 20),
     (191, 129, 45),
 )
 """Obstacle colours (oranges and browns, none a robot's), cycled; an obstacle's VO cone

@@ -353,3 +353,65 @@ def test_no_obstacle_wears_a_robot_colour_or_a_role_colour():
     taken = np.array([*ROBOT_RGB, ROLE_RGB["forbidden"], ROLE_RGB["slack"]], dtype=float)
     for c in OBSTACLE_RGB:
         assert np.min(np.abs(taken - np.array(c)).max(axis=1)) >= 40, c
+
+
+# --------------------------------------------------------------------- animations
+def test_an_animation_has_one_frame_per_logged_state_or_the_thinned_count(tmp_path):
+    from PIL import Image
+
+    from vompc_edu.plots import animate_run, animation_frames
+    from vompc_edu.scenario import load_scenario
+    from vompc_edu.sim import run_scenario
+
+    log = run_scenario(load_scenario("head_on"), duration=3.0)
+    n_states = log.arrays()["states"].shape[0]
+    assert n_states == log.n_steps + 1
+    path = tmp_path / "run.gif"
+    assert animate_run(log, path) == n_states
+    assert Image.open(path).n_frames == n_states
+    frames = animation_frames(log, max_frames=4)
+    assert frames[0] == 0
+    assert frames[-1] == n_states - 1
+    assert animate_run(log, tmp_path / "thin.gif", max_frames=4) == 4
+    assert Image.open(tmp_path / "thin.gif").n_frames == 4
+
+
+def test_cli_run_animate_writes_the_frames_of_the_logged_run(tmp_path, capsys):
+    from PIL import Image
+
+    from vompc_edu.cli import main
+    from vompc_edu.sim import SimLog
+
+    gif = tmp_path / "slides" / "run.gif"
+    out = str(tmp_path / "out")
+    code = main(
+        ["run", "head_on", "--duration", "2", "--no-progress", "--out", out, "--animate", str(gif)]
+    )
+    assert code == 0
+    log = SimLog.load(tmp_path / "out" / "log.npz")
+    assert Image.open(gif).n_frames == log.n_steps + 1
+    assert f"({log.n_steps + 1} frames)" in capsys.readouterr().out
+
+
+def test_cli_run_animate_refuses_an_unknown_type_before_running(tmp_path, capsys):
+    from vompc_edu.cli import main
+
+    assert main(["run", "head_on", "--animate", str(tmp_path / "run.avi")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1
+    assert "animation must be .gif or .mp4" in err[0]
+
+
+def test_the_viewer_exports_the_run_so_far_as_a_gif(app):
+    import io
+
+    from PIL import Image
+
+    for _ in range(3):
+        app.request("step")
+        app.tick()
+    app.request("export_gif")
+    app.tick()
+    name, content = app.last_download
+    assert name == "paper_obstacles_vompc.gif"
+    assert Image.open(io.BytesIO(content)).n_frames == app.sim.log.n_steps + 1

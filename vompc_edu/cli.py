@@ -2,7 +2,7 @@
 
     vompc run SCENARIO_OR_FILE [--controller vompc|mpc|orca] [--solver NAME]
               [--backend direct|qpsolvers|cvxpy] [--duration S] [--out DIR] [--json FILE]
-              [--no-progress]
+              [--no-progress] [--animate FILE.gif|FILE.mp4]
     vompc scenarios
     vompc solvers
     vompc viewer [SCENARIO_OR_FILE] [--host H] [--port P] [--controller vompc|mpc|orca]
@@ -99,6 +99,13 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--out", type=Path, default=None, help="directory for figures and log")
     run.add_argument("--json", type=Path, default=None, help="write the metrics as JSON")
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
+    run.add_argument(
+        "--animate",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="write the run as an animation: .gif, or .mp4 when ffmpeg is installed",
+    )
 
     sub.add_parser("scenarios", help="list the packaged scenarios")
     sub.add_parser("solvers", help="list the installed solvers per backend")
@@ -167,6 +174,13 @@ def _cmd_run(args) -> int:
     from vompc_edu.scenario import load_scenario
     from vompc_edu.sim import Simulation
 
+    if args.animate is not None:
+        from vompc_edu.plots import animation_writer
+
+        try:  # the file type is checked before the run, not after it
+            animation_writer(args.animate, 8.0)
+        except ValueError as exc:
+            raise UsageError(f"--animate {exc}") from None
     scenario = load_scenario(args.scenario)
     settings = scenario.mpc
     changes = {}
@@ -205,6 +219,12 @@ def _cmd_run(args) -> int:
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(metrics.to_dict(), indent=2))
+    if args.animate is not None:
+        from vompc_edu.plots import animate_run
+
+        args.animate.parent.mkdir(parents=True, exist_ok=True)
+        frames = animate_run(log, args.animate)
+        print(f"  animation written to {args.animate} ({frames} frames)")
     return 0
 
 

@@ -17,6 +17,10 @@ from vompc_edu.metrics import Metrics, compute_metrics
 from vompc_edu.palette import ROBOT_RGB, hex_color, obstacle_hex
 
 __all__ = [
+    "ANIMATION_SUFFIXES",
+    "animate_run",
+    "animation_frames",
+    "animation_writer",
     "draw_arrow",
     "draw_halfplane",
     "draw_velocity_obstacle",
@@ -121,9 +125,12 @@ def _names(log) -> list[str]:
     return list(log.meta.get("robots", [f"robot {i + 1}" for i in range(n)]))
 
 
-def _draw_scene(ax, log, upto: int | None = None, discs_at: int | None = None) -> None:
-    """Paths up to state `upto`, robots and obstacles drawn as discs at state `discs_at`."""
-    a = log.arrays()
+def _draw_scene(ax, log, upto: int | None = None, discs_at: int | None = None, arrays=None) -> None:
+    """Paths up to state `upto`, robots and obstacles drawn as discs at state `discs_at`.
+
+    `arrays` is `log.arrays()` when the caller has it already (an animation draws many).
+    """
+    a = log.arrays() if arrays is None else arrays
     states = a["states"] if upto is None else a["states"][: upto + 1]
     k = states.shape[0] - 1 if discs_at is None else discs_at
     leader = a["leader"] if upto is None else a["leader"][: upto + 1]
@@ -275,6 +282,79 @@ def plot_distances(log_or_metrics, ax=None, log=None) -> Figure:
         ax.legend(fontsize=7, ncol=2)
     ax.set_title(f"{m.scenario}: distances to obstacles ({m.controller})")
     return fig
+
+
+ANIMATION_SUFFIXES = (".gif", ".mp4")
+"""File types `animate_run` writes: GIF with Pillow, MP4 with ffmpeg (when installed)."""
+
+
+def animation_writer(path: str | Path, fps: float):
+    """The matplotlib writer for `path`'s suffix, or `ValueError` naming what is missing."""
+    from matplotlib import animation
+
+    suffix = Path(path).suffix.lower()
+    if suffix == ".gif":
+        return animation.PillowWriter(fps=fps)
+    if suffix == ".mp4":
+        if not animation.writers.is_available("ffmpeg"):
+            raise ValueError(f"{path}: an .mp4 needs ffmpeg, which is not installed; use .gif")
+        return animation.FFMpegWriter(fps=fps)
+    raise ValueError(f"{path}: animation must be {' or '.join(ANIMATION_SUFFIXES)}")
+
+
+def animation_frames(log, max_frames: int | None = None) -> np.ndarray:
+    """Indices of the logged states an animation shows.
+
+    All of them, or evenly thinned to `max_frames` (the first and the last always kept).
+    """
+    n = int(log.arrays()["states"].shape[0])
+    if max_frames is None or n <= max_frames:
+        return np.arange(n)
+    return np.unique(np.round(np.linspace(0, n - 1, max(int(max_frames), 2))).astype(int))
+
+
+def animate_run(
+    log,
+    path: str | Path,
+    *,
+    fps: float = 8.0,
+    max_frames: int | None = None,
+    dpi: int = 80,
+    figsize=(6.4, 4.8),
+) -> int:
+    """Write the run as an animation (one frame per logged state); the number of frames.
+
+    Each frame is the scene of `plot_snapshots` at that instant: paths so far, the formation
+    slots, the leader's path, robots with their safety circles and obstacles as discs, in the
+    palette of the viewer. `.gif` uses matplotlib's Pillow writer, `.mp4` its ffmpeg writer.
+    """
+    writer = animation_writer(path, fps)
+    a = log.arrays()
+    frames = animation_frames(log, max_frames)
+    fig = Figure(figsize=figsize)  # a fixed layout: constrained layout per frame is slow
+    ax = fig.add_subplot()
+    fig.subplots_adjust(left=0.1, right=0.98, bottom=0.1, top=0.93)
+    # one fixed window for the whole run, so the picture does not jump
+    pts = [a["states"][:, :, :2].reshape(-1, 2), a["leader"].reshape(-1, 2)]
+    obs = a["obstacle_positions"]
+    if obs.ndim == 3 and obs.shape[1]:
+        pts.append(obs.reshape(-1, 2))
+    allp = np.concatenate(pts)
+    allp = allp[np.all(np.isfinite(allp), axis=1)]
+    lo, hi = allp.min(axis=0) - 1.0, allp.max(axis=0) + 1.0
+    t = a["times"]
+    name = log.meta.get("scenario", "")
+    with writer.saving(fig, str(path), dpi):
+        for k in frames:
+            ax.clear()
+            _draw_scene(ax, log, upto=int(k), discs_at=int(k), arrays=a)
+            ax.set_aspect("equal", adjustable="box")
+            ax.set_xlim(lo[0], hi[0])
+            ax.set_ylim(lo[1], hi[1])
+            ax.set_title(f"{name}  t = {t[k]:.1f} s")
+            ax.legend(loc="upper left", fontsize=7)
+            writer.grab_frame()
+    return int(frames.size)
 
 
 def _metrics(log_or_metrics) -> Metrics:

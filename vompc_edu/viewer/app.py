@@ -97,6 +97,8 @@ MAX_WEIGHT_GUI = 1e6
 """Largest cost weight the GUI accepts (the defaults lie between 0.05 and 1e4)."""
 MAX_TIME_LIMIT_GUI = 60.0
 """Largest solver time limit the GUI accepts [s]."""
+EXPORT_GIF_FRAMES = 80
+"""Most frames of the animation the viewer exports (a long run is thinned evenly)."""
 WORKER_IDLE = 2.0
 """Wall time after which an idle solve worker thread ends (a new job starts another) [s]."""
 
@@ -147,12 +149,15 @@ _VIEW_ONLY_ACTIONS = frozenset(
         "scrub",
         "export_toml",
         "export_log",
+        "export_gif",
         "fit_view",
         "refused_drag",
     }
 )
 """Actions that never change the simulation: done even while a late job holds it."""
-_NO_EDIT_ACTIONS = frozenset({"export_toml", "export_log", "fit_view", "refused_drag"})
+_NO_EDIT_ACTIONS = frozenset(
+    {"export_toml", "export_log", "export_gif", "fit_view", "refused_drag"}
+)
 """Actions any page may ask for, whoever may edit."""
 
 
@@ -513,6 +518,18 @@ class ViewerApp:
             _uniform_log(self.sim.log).save(buffer)
             return buffer.getvalue()
 
+    def export_animation_gif(self, max_frames: int = EXPORT_GIF_FRAMES) -> bytes:
+        """The run so far as an animated GIF (`vompc_edu.plots.animate_run`), as bytes."""
+        import tempfile
+        from pathlib import Path
+
+        from vompc_edu.plots import animate_run
+
+        with self._state_lock, tempfile.TemporaryDirectory() as tmp:
+            path = Path(tmp) / "run.gif"
+            animate_run(_uniform_log(self.sim.log), path, max_frames=max_frames, dpi=64)
+            return path.read_bytes()
+
     def edited_scenario(self) -> Scenario:
         r"""The loaded scenario with the current settings and obstacles.
 
@@ -600,6 +617,9 @@ class ViewerApp:
             g.upload = gui.add_upload_button("Upload TOML", mime_type=".toml")
             g.export_toml = gui.add_button("Export scenario (.toml)")
             g.export_log = gui.add_button("Export run log (.npz)")
+            g.export_gif = gui.add_button(
+                "Export animation (.gif)", hint="The run so far, for a slide (a few seconds)"
+            )
         with gui.add_folder("Readouts"):
             g.readout = gui.add_markdown("")
         self._plots_folder = gui.add_folder("Live plots", expand_by_default=False)
@@ -617,6 +637,7 @@ class ViewerApp:
             ("remove_obstacle", "remove_obstacle"),
             ("export_toml", "export_toml"),
             ("export_log", "export_log"),
+            ("export_gif", "export_gif"),
             ("fit_view", "fit_view"),
         ):
             getattr(g, key).on_click(lambda event, _a=action: self.request(_a, client=event.client))
@@ -1233,6 +1254,13 @@ class ViewerApp:
             self._offer(
                 f"{self.scenario.name}_{self.controller}_log.npz", buffer.getvalue(), client
             )
+        elif action == "export_gif":
+            try:
+                content = self.export_animation_gif()
+            except ValueError as exc:
+                self._refuse(f"cannot export the animation: {_short(exc)}", client)
+                return True
+            self._offer(f"{self.scenario.name}_{self.controller}.gif", content, client)
         elif action == "fit_view":
             self.fit_view(client)
         elif action == "refused_drag":

@@ -43,7 +43,7 @@ MAX_PASSCODE_TRIES = 5
 """Wrong passcodes a page may enter before its presenter field is locked."""
 IDLE_PERIOD = 0.25
 """Longest sleep of the hub loop when nothing plays [s]."""
-_WATCHER_CONTROLS = ("fit_view", "export_toml", "export_log")
+_WATCHER_CONTROLS = ("fit_view", "export_toml", "export_log", "export_gif")
 """Controls a watching page keeps: its own camera and the exports."""
 
 

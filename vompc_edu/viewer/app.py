@@ -80,7 +80,7 @@ MAX_SPEED_FACTOR = 50.0
 """Largest accepted simulation speed [simulated s per wall s]."""
 MAX_OBSTACLES_GUI = 64
 """Most obstacles the GUI lets a session hold (also for an uploaded scenario)."""
-MAX_ROBOTS_GUI = 16
+MAX_ROBOTS_GUI = 40
 """Most robots of a scenario the viewer loads."""
 MAX_HORIZON_GUI = 200
 """Longest horizon `N` the GUI accepts (the library accepts more; a team solve at `N = 200`

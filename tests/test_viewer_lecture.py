@@ -415,3 +415,24 @@ def test_the_viewer_exports_the_run_so_far_as_a_gif(app):
     name, content = app.last_download
     assert name == "paper_obstacles_vompc.gif"
     assert Image.open(io.BytesIO(content)).n_frames == app.sim.log.n_steps + 1
+
+
+# ------------------------------------------------------------------- the benchmark
+@pytest.mark.slow
+def test_bench_viewer_quick_writes_both_scenarios_with_rtf_and_edit_times(tmp_path):
+    import json
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    out = tmp_path / "bench.json"
+    cmd = [sys.executable, str(root / "benchmarks" / "bench_viewer.py"), "--quick"]
+    cmd += ["--edits", "2", "--steps", "2", "--time", "1", "--json", str(out)]
+    subprocess.run(cmd, check=True, capture_output=True, timeout=600)
+    data = json.loads(out.read_text())
+    assert set(data) == {"paper_obstacles", "swarm"}
+    assert data["swarm"]["robots"] >= 30
+    assert data["swarm"]["obstacles"] >= 10
+    for entry in data.values():
+        assert entry["realtime_factor"] > 0
+        assert entry["edit_to_redraw_ms"] == entry["edit_to_redraw"]["median"] > 0
+        assert entry["time"] == pytest.approx(2 * 0.5)  # the two periods played

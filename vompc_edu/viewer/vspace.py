@@ -78,22 +78,25 @@ def panel_placement(
 
 def clip_polygon_to_box(poly, lo, hi) -> np.ndarray:
     """Convex polygon `(k, 2)` clipped to the box `lo <= p <= hi` (Sutherland-Hodgman)."""
-    out = np.asarray(poly, dtype=float).reshape(-1, 2)
+    # plain floats: a few dozen vertices, where numpy's per-call cost would dominate
+    out = [(float(x), float(y)) for x, y in np.asarray(poly, dtype=float).reshape(-1, 2)]
     for axis in (0, 1):
-        for bound, sign in ((lo[axis], 1.0), (hi[axis], -1.0)):
-            if out.shape[0] == 0:
-                return out
-            d = sign * (out[:, axis] - bound)  # >= 0 inside
-            nxt = np.roll(out, -1, axis=0)
-            dn = np.roll(d, -1)
+        for bound, sign in ((float(lo[axis]), 1.0), (float(hi[axis]), -1.0)):
+            if not out:
+                return np.zeros((0, 2))
             pts = []
-            for p, q, dp, dq in zip(out, nxt, d, dn, strict=True):
-                if dp >= 0:
-                    pts.append(p)
-                if (dp >= 0) != (dq >= 0):
-                    pts.append(p + (dp / (dp - dq)) * (q - p))
-            out = np.array(pts).reshape(-1, 2)
-    return out
+            prev = out[-1]
+            d_prev = sign * (prev[axis] - bound)  # >= 0 inside
+            for cur in out:
+                d_cur = sign * (cur[axis] - bound)
+                if (d_prev >= 0) != (d_cur >= 0):
+                    f = d_prev / (d_prev - d_cur)
+                    pts.append((prev[0] + f * (cur[0] - prev[0]), prev[1] + f * (cur[1] - prev[1])))
+                if d_cur >= 0:
+                    pts.append(cur)
+                prev, d_prev = cur, d_cur
+            out = pts
+    return np.array(out, dtype=float).reshape(-1, 2)
 
 
 def clip_segment_to_box(a, b, lo, hi) -> np.ndarray | None:

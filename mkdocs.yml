@@ -105,6 +105,7 @@ nav:
       - vompc_edu.sim: api/sim.md
       - vompc_edu.metrics: api/metrics.md
       - vompc_edu.plots: api/plots.md
+      - vompc_edu.palette: api/palette.md
       - vompc_edu.sweep: api/sweep.md
       - vompc_edu.report: api/report.md
       - vompc_edu.cli: api/cli.md

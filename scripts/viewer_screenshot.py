@@ -2,9 +2,12 @@
 
     python scripts/viewer_screenshot.py [--out docs/images/viewer.png] [--time 21]
         [--robot asr2] [--zoom 11] [--width 1280] [--height 800]
+        [--mode shared|present] [--presenter] [--panel]
 
 Runs the closed loop headless to the given time, serves the viewer on a free local port,
-opens it in headless Debian chromium through playwright and saves a PNG.
+opens it in headless Debian chromium through playwright and saves a PNG. `--mode present`
+serves the presenter mode (the page watches; with `--presenter` it enters the passcode
+first); `--panel` frames the velocity-space panel instead of the world.
 """
 
 from __future__ import annotations
@@ -53,18 +56,27 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--zoom", type=float, default=11.0, help="width of the view [m]; 0: whole scenario"
     )
+    parser.add_argument("--mode", default="shared", choices=("shared", "present"))
+    parser.add_argument("--presenter", action="store_true", help="enter the passcode first")
+    parser.add_argument("--panel", action="store_true", help="frame the velocity-space panel")
     args = parser.parse_args(argv)
 
     from playwright.sync_api import sync_playwright
 
-    from vompc_edu.viewer import ViewerApp, make_server
+    from vompc_edu.scenario import load_scenario
+    from vompc_edu.viewer import SessionHub, ViewerApp, make_server
 
     if not Path(args.chromium).exists():
         print(f"viewer_screenshot: {args.chromium} not found", file=sys.stderr)
         return 2
     server = make_server("127.0.0.1", 0)
     try:
-        app = ViewerApp(server, args.scenario)
+        hub = None
+        if args.mode == "present":
+            hub = SessionHub(server, load_scenario(args.scenario), mode="present")
+            app = hub.app
+        else:
+            app = ViewerApp(server, args.scenario)
         names = [r.name for r in app.scenario.robots]
         if args.robot in names:
             app.gui.robot.value = args.robot
@@ -80,7 +92,21 @@ def main(argv: list[str] | None = None) -> int:
             page.goto(url)
             page.get_by_text("Readouts").first.wait_for(timeout=30_000)
             time.sleep(1.0)
-            if args.zoom > 0:
+            if hub is not None:
+                hub.tick()  # the per-page locks of a watching page
+            if hub is not None and args.presenter:
+                code = page.get_by_text("Passcode", exact=True).locator(
+                    "xpath=ancestor::div[contains(@class, 'mantine-Flex-root')][1]"
+                )
+                code.locator("input").first.fill(hub.passcode)
+                page.get_by_text("Become presenter", exact=True).click()
+                page.get_by_text("Presenting", exact=False).first.wait_for(timeout=10_000)
+            if args.panel:
+                for client in server.get_clients().values():
+                    position, look_at = app.camera_pose(client, app.scene.vspace.bounds())
+                    client.camera.position = position
+                    client.camera.look_at = look_at
+            elif args.zoom > 0:
                 # closer than the default whole-scenario view, around the selected robot
                 i = app.options.selected
                 x, y = app.sim.model.position(app.sim.states[i])
@@ -91,6 +117,7 @@ def main(argv: list[str] | None = None) -> int:
                     client.camera.position = position
                     client.camera.look_at = look_at
             # the software-rendering notice of headless chromium is not part of the viewer
+            time.sleep(0.3)
             for close in page.locator(".mantine-Notification-closeButton").all():
                 close.click()
             page.evaluate(RENDERING)

@@ -15,7 +15,7 @@ __all__ = ["VSPACE_LEGEND", "legend_html"]
 
 VSPACE_LEGEND: tuple[tuple[str, str, str], ...] = (
     ("link", "circle", "velocity-space panel: axes v_x, v_y [m/s], speed circle |v| <= v_max"),
-    ("forbidden", "line", "panel: OCA rows, the first bold, later steps faint"),
+    ("obstacles", "line", "panel: OCA rows, the first bold, later steps faint red"),
     ("leader", "dot", "panel: preferred velocity (hollow grey: towards the slot)"),
 )
 """Marks of the velocity-space panel (`vompc_edu.viewer.vspace`)."""

@@ -12,7 +12,8 @@ with $E$ [m/s] the half-width of the velocity window (1.5 times the speed limit)
   `vompc_edu.geometry.TruncatedVO` through `drawing.vo_polygon`, filled in the source's
   colour;
 * its OCA half-planes $n \cdot v \le c$ (eq. 13) from `StepResult.halfplanes`: the row of
-  the first step bold with its forbidden side shaded, the rows of later steps faint;
+  the first step bold in the source's colour (magenta when its slack is active) with its
+  forbidden side shaded red, the rows of later steps faint;
 * the preferred velocity (the tracking reference: the leader's velocity at $t + \Delta t$,
   which every slot shares) and the chosen velocity (the plan's velocity at step 1, the one
   the first rows constrain).
@@ -22,7 +23,8 @@ Nodes (`m` a source of the selected robot):
 
 ```
 /vspace                    the panel's frame (hidden with the checkbox)
-/vspace/box, /vspace/axes, /vspace/ticks, /vspace/speed, /vspace/title, /vspace/vx, /vspace/vy
+/vspace/box, /vspace/axes, /vspace/ticks, /vspace/speed                 frame, axes
+/vspace/title, /vspace/vx, /vspace/vy                                   labels
 /vspace/vo/{m}             /fill, /edge of the cone of source m
 /vspace/oca/{m}            /line (step 0, bold), /shade, /later (faint)
 /vspace/preferred, /vspace/chosen, /vspace/chosen/arrow
@@ -58,7 +60,9 @@ WINDOW_FACTOR = 1.5
 _FILL_VERTICES = VO_ARC_POINTS + 2 + 4
 """A cone polygon clipped by the box has at most this many vertices (one more per side)."""
 _FILL_FACES = fan_faces(_FILL_VERTICES)
-_SHADE_FACES = np.array([[0, 1, 2], [0, 2, 3]], dtype=np.uint32)
+_SHADE_VERTICES = 8
+"""A quad clipped by the box has at most eight vertices."""
+_SHADE_FACES = fan_faces(_SHADE_VERTICES)
 _CIRCLE = unit_circle_segments(64)
 Z = 0.02
 """Height of the panel's layers [m]: above the grid."""
@@ -168,8 +172,8 @@ class VelocityPanel:
         lo, hi = -E * np.ones(2), E * np.ones(2)
         w = lambda v: self.to_world(v, E)  # noqa: E731
         grey = ROLE_RGB["link"]
-        nodes.get("/vspace/box", sc._lines((120, 120, 120), 1.2))
         corners = w(np.array([[-E, -E], [E, -E], [E, E], [-E, E], [-E, -E]]))
+        nodes.get("/vspace/box", sc._lines((120, 120, 120), 1.2))
         nodes.set("/vspace/box", points=polyline_segments(corners, Z), visible=True)
         nodes.get("/vspace/axes", sc._lines((90, 90, 90), 1.4))
         axes = np.array([[[-E, 0.0], [E, 0.0]], [[0.0, -E], [0.0, E]]])
@@ -272,11 +276,12 @@ class VelocityPanel:
             last_drawn[f"{group}/fill"] = world
         nodes.set(oca, visible=True)
         hot = bool(active[0, m])
-        line_color = ROLE_RGB["slack"] if hot else ROLE_RGB["forbidden"]
+        # in the source's colour, as the world's overlay draws it (magenta: slack active)
+        line_color = ROLE_RGB["slack"] if hot else tuple(round(0.75 * c) for c in color)
         nodes.get(f"{oca}/line", sc._lines(line_color, 3.5))
         nodes.get(
             f"{oca}/shade",
-            sc._mesh(np.zeros((4, 3)), _SHADE_FACES, ROLE_RGB["forbidden"], 0.12),
+            sc._mesh(np.zeros((_SHADE_VERTICES, 3)), _SHADE_FACES, ROLE_RGB["forbidden"], 0.12),
         )
         faint = tuple(round(c + 0.55 * (255 - c)) for c in ROLE_RGB["forbidden"])
         nodes.get(f"{oca}/later", sc._lines(faint, 1.0))
@@ -294,12 +299,19 @@ class VelocityPanel:
             )
             depth = 0.12 * E
             quad = np.stack([seg[0], seg[1], seg[1] + depth * normal, seg[0] + depth * normal])
-            nodes.set(
-                f"{oca}/shade",
-                vertices=np.column_stack([w(quad), np.full(4, Z - 0.001)]).astype(np.float32),
-                color=line_color,
-                visible=True,
-            )
+            shade = clip_polygon_to_box(quad, lo, hi)
+            if shade.shape[0] >= 3:
+                verts = np.column_stack(
+                    [w(_pad(shade, _SHADE_VERTICES)), np.full(_SHADE_VERTICES, Z - 0.001)]
+                )
+                nodes.set(
+                    f"{oca}/shade",
+                    vertices=verts.astype(np.float32),
+                    color=ROLE_RGB["slack"] if hot else ROLE_RGB["forbidden"],
+                    visible=True,
+                )
+            else:
+                nodes.set(f"{oca}/shade", visible=False)
             last_drawn[f"{oca}/line"] = w(seg)
         later = []
         for s in range(1, ov.steps.size):

@@ -197,10 +197,12 @@ def _to_velocity(app, points):
 
 
 def test_the_panel_draws_the_library_rows_and_chosen_velocity_of_the_selected_robot(app):
-    for _ in range(40):  # into the encounter, where cones and rows reach the window
+    app.gui.robot.value = "asr2"
+    for _ in range(42):  # into asr2's encounter, where its rows bind
         app.request("step")
         app.tick()
     i = app.options.selected
+    assert i == 1
     result = app.results[i]
     hp = result.halfplanes
     drawn = app.scene.last_drawn

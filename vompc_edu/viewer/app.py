@@ -24,7 +24,9 @@ A late job keeps the simulation to itself: the last result stays drawn, the read
 of each kind wins), view changes still apply, and the result is applied by the first tick
 after it arrives. Without a limit the same work runs in `tick` itself.
 
-Several browsers share one session. viser echoes a client's edit to every *other* client,
+Several browsers share one session (in `shared` mode; `sessions.SessionHub` also serves a
+presenter mode, where `may_edit` refuses the edits of watching pages, and a sandbox per
+page). viser echoes a client's edit to every *other* client,
 so two clients typing at once could each keep the other's value; after applying (or
 refusing) an edit, the viewer sends the value it kept to every client, and after a drag it
 sends the obstacle's pose to every client, so all of them end on the server's state.

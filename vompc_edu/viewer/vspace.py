@@ -18,7 +18,9 @@ with $E$ [m/s] the half-width of the velocity window (1.5 times the speed limit)
   which every slot shares) and the chosen velocity (the plan's velocity at step 1, the one
   the first rows constrain).
 
-Everything is clipped to the window, so a far cone or a line never leaves the panel.
+Everything is clipped to the window, so a far cone or a line never leaves the panel. As in
+the world's overlay, cones that miss the speed disc and rows that allow all of it are
+drawn only with *Unreachable cones, idle rows*.
 Nodes (`m` a source of the selected robot):
 
 ```
@@ -42,6 +44,7 @@ from vompc_edu.viewer.drawing import (
     VO_ARC_POINTS,
     fan_faces,
     halfplane_segment,
+    polygon_distance,
     polyline_segments,
     segments_3d,
     unit_circle_segments,
@@ -257,6 +260,13 @@ class VelocityPanel:
         # legs long enough to leave the window whatever the source's speed
         reach = 2.0 * E + float(np.hypot(*v_b))
         poly = vo_polygon(ov.p_rel[m], ov.radius[m], frame.tau, reach)
+        vmax = float(frame.vmax)
+        if (
+            poly is not None
+            and not options.show_unreachable
+            and polygon_distance(v_b + poly, np.zeros(2)) > vmax
+        ):
+            poly = None  # as in the world's overlay: no reachable velocity in this cone
         clipped = None if poly is None else clip_polygon_to_box(v_b + poly, lo, hi)
         nodes.get(
             f"{group}/fill",
@@ -286,7 +296,10 @@ class VelocityPanel:
         faint = tuple(round(c + 0.55 * (255 - c)) for c in ROLE_RGB["forbidden"])
         nodes.get(f"{oca}/later", sc._lines(faint, 1.0))
         normal, offset = ov.normals[0, m], float(ov.offsets[0, m])
+        # a row n.v <= c with c > v_max allows the whole speed disc: idle, not drawn by default
+        binds = options.show_unreachable or offset <= vmax or hot
         seg = clip_segment_to_box(*halfplane_segment(normal, offset, np.zeros(2), 3.0 * E), lo, hi)
+        seg = seg if binds else None
         if seg is None:
             for part in ("line", "shade"):
                 nodes.set(f"{oca}/{part}", visible=False)
@@ -315,6 +328,8 @@ class VelocityPanel:
             last_drawn[f"{oca}/line"] = w(seg)
         later = []
         for s in range(1, ov.steps.size):
+            if not (options.show_unreachable or ov.offsets[s, m] <= vmax or active[s, m]):
+                continue
             part = clip_segment_to_box(
                 *halfplane_segment(ov.normals[s, m], float(ov.offsets[s, m]), np.zeros(2), 3.0 * E),
                 lo,

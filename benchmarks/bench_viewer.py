@@ -154,14 +154,15 @@ def realtime_factor(app, steps: int) -> float:
     redraws, as Play does when the viewer keeps up; trails and plots are redrawn at the
     rates Play uses.
     """
-    app.playing = True  # the throttles of Play (trails, plots), without its wall clock
+    app.playing = True  # the throttles of Play (trails, plots), without its wall clock:
+    speed, app.speed = app.speed, 1e-9  # no period is added by the tick's own clock
     t_sim0 = app.sim.t
     t0 = time.perf_counter()
     for _ in range(steps):
         app._step_once()
         app.tick()
     wall = time.perf_counter() - t0
-    app.playing = False
+    app.playing, app.speed = False, speed
     return (app.sim.t - t_sim0) / wall
 
 

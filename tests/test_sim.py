@@ -36,7 +36,7 @@ from vompc_edu.sim import SAMPLES_PER_PERIOD, SimLog, Simulation
 
 GOLDEN = Path(__file__).parent / "golden"
 SCENARIOS = [name for name, _ in list_scenarios()]
-SLOW_SCENARIOS = {"crowd", "six_robots"}
+SLOW_SCENARIOS = {"crowd", "six_robots", "swarm"}
 """Over 5 s per run with the default path (8 obstacles; 6 robots)."""
 TIMING_KEYS = ("solve_time_median", "solve_time_p90", "solve_time_max", "build_time_median")
 

@@ -179,10 +179,14 @@ def node_bound(n_robots: int, n_obstacles: int) -> int:
     points; trail; the /vo and /oca frames; speed circle, its label, planned velocity); 6 per
     obstacle (gizmo, body, safety, velocity, label; trail); 9 per robot and half-plane
     source, the obstacles and the other robots (cone frame, fill, edge, vrel, escape;
-    half-plane frame, line, shade, later).
+    half-plane frame, line, shade, later). The velocity-space panel of `vompc_edu.viewer.vspace`
+    adds 11 (frame, box, axes, ticks, three labels, speed circle, preferred and chosen
+    velocity, its arrow) and 7 per source of one robot (cone frame, fill, edge; half-plane
+    frame, line, shade, later).
     """
     sources = n_obstacles + n_robots - 1
-    return 4 + 14 * n_robots + 6 * n_obstacles + 9 * n_robots * sources
+    scene = 4 + 14 * n_robots + 6 * n_obstacles + 9 * n_robots * sources
+    return scene + 11 + 7 * sources
 
 
 class Soak:

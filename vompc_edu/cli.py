@@ -2,10 +2,12 @@
 
     vompc run SCENARIO_OR_FILE [--controller vompc|mpc|orca|orca_formation] [--solver NAME]
               [--backend direct|qpsolvers|cvxpy] [--duration S] [--out DIR] [--json FILE]
-              [--no-progress]
+              [--no-progress] [--animate FILE.gif|FILE.mp4]
     vompc scenarios
     vompc solvers
     vompc viewer [SCENARIO_OR_FILE] [--host H] [--port P]
+                 [--controller vompc|mpc|orca|orca_formation]
+                 [--mode shared|present|sandbox] [--max-sandboxes N]
     vompc sweep STUDY_OR_FILE [--scheduler ADDRESS] [--workers N] [--out DIR]
                 [--format parquet|csv] [--limit N] [--dry-run] [--no-progress]
     vompc report DIR [--out DIR]
@@ -100,6 +102,13 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--out", type=Path, default=None, help="directory for figures and log")
     run.add_argument("--json", type=Path, default=None, help="write the metrics as JSON")
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
+    run.add_argument(
+        "--animate",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="write the run as an animation: .gif, or .mp4 when ffmpeg is installed",
+    )
 
     sub.add_parser("scenarios", help="list the packaged scenarios")
     sub.add_parser("solvers", help="list the installed solvers per backend")
@@ -113,6 +122,16 @@ def build_parser() -> argparse.ArgumentParser:
     )
     viewer.add_argument("--port", type=_port, default=8080)
     viewer.add_argument("--controller", default="vompc", choices=CONTROLLER_KINDS)
+    viewer.add_argument(
+        "--mode",
+        default="shared",
+        choices=("shared", "present", "sandbox"),
+        help="shared: every page edits one session; present: a passcode makes a presenter, "
+        "the rest watch; sandbox: a session per page",
+    )
+    viewer.add_argument(
+        "--max-sandboxes", type=_count, default=8, help="most sandboxes at once (sandbox mode)"
+    )
 
     sweep = sub.add_parser("sweep", help="run a parameter sweep or Monte Carlo study on Dask")
     sweep.add_argument("spec", help="packaged study name (e.g. encounters) or a .toml study file")
@@ -158,6 +177,13 @@ def _cmd_run(args) -> int:
     from vompc_edu.scenario import load_scenario
     from vompc_edu.sim import Simulation
 
+    if args.animate is not None:
+        from vompc_edu.plots import animation_writer
+
+        try:  # the file type is checked before the run, not after it
+            animation_writer(args.animate, 8.0)
+        except ValueError as exc:
+            raise UsageError(f"--animate {exc}") from None
     scenario = load_scenario(args.scenario)
     settings = scenario.mpc
     changes = {}
@@ -196,6 +222,12 @@ def _cmd_run(args) -> int:
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(metrics.to_dict(), indent=2))
+    if args.animate is not None:
+        from vompc_edu.plots import animate_run
+
+        args.animate.parent.mkdir(parents=True, exist_ok=True)
+        frames = animate_run(log, args.animate)
+        print(f"  animation written to {args.animate} ({frames} frames)")
     return 0
 
 
@@ -222,7 +254,14 @@ def _cmd_solvers(_args) -> int:
 def _cmd_viewer(args) -> int:
     from vompc_edu.viewer import run_viewer
 
-    return run_viewer(args.scenario, host=args.host, port=args.port, controller=args.controller)
+    return run_viewer(
+        args.scenario,
+        host=args.host,
+        port=args.port,
+        controller=args.controller,
+        mode=args.mode,
+        max_sandboxes=args.max_sandboxes,
+    )
 
 
 def _cmd_sweep(args) -> int:

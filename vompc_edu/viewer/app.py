@@ -24,7 +24,9 @@ A late job keeps the simulation to itself: the last result stays drawn, the read
 of each kind wins), view changes still apply, and the result is applied by the first tick
 after it arrives. Without a limit the same work runs in `tick` itself.
 
-Several browsers share one session. viser echoes a client's edit to every *other* client,
+Several browsers share one session (in `shared` mode; `sessions.SessionHub` also serves a
+presenter mode, where `may_edit` refuses the edits of watching pages, and a sandbox per
+page). viser echoes a client's edit to every *other* client,
 so two clients typing at once could each keep the other's value; after applying (or
 refusing) an edit, the viewer sends the value it kept to every client, and after a drag it
 sends the obstacle's pose to every client, so all of them end on the server's state.
@@ -59,7 +61,10 @@ from vompc_edu.scenario import (
 from vompc_edu.settings import BACKEND_NAMES, CostWeights
 from vompc_edu.sim import CONTROLLER_KINDS, SAMPLES_PER_PERIOD, SimLog, Simulation
 from vompc_edu.viewer.drawing import RobotOverlay, overlay_from_result
+from vompc_edu.viewer.framing import fit_camera, union_bounds
+from vompc_edu.viewer.legend import legend_html
 from vompc_edu.viewer.scene import Frame, ViewerScene, ViewOptions, robot_color
+from vompc_edu.viewer.vspace import panel_placement
 
 __all__ = ["ViewerApp"]
 
@@ -77,7 +82,7 @@ MAX_SPEED_FACTOR = 50.0
 """Largest accepted simulation speed [simulated s per wall s]."""
 MAX_OBSTACLES_GUI = 64
 """Most obstacles the GUI lets a session hold (also for an uploaded scenario)."""
-MAX_ROBOTS_GUI = 16
+MAX_ROBOTS_GUI = 40
 """Most robots of a scenario the viewer loads."""
 MAX_HORIZON_GUI = 200
 """Longest horizon `N` the GUI accepts (the library accepts more; a team solve at `N = 200`
@@ -94,10 +99,10 @@ MAX_WEIGHT_GUI = 1e6
 """Largest cost weight the GUI accepts (the defaults lie between 0.05 and 1e4)."""
 MAX_TIME_LIMIT_GUI = 60.0
 """Largest solver time limit the GUI accepts [s]."""
+EXPORT_GIF_FRAMES = 80
+"""Most frames of the animation the viewer exports (a long run is thinned evenly)."""
 WORKER_IDLE = 2.0
 """Wall time after which an idle solve worker thread ends (a new job starts another) [s]."""
-PANEL_PX = 420.0
-"""Width of viser's GUI panel (`control_width="large"`) [px], kept clear by the camera."""
 
 _WEIGHT_FIELDS = ("position", "velocity", "formation", "input", "slack")
 _VIEW_FIELDS = (
@@ -109,6 +114,8 @@ _VIEW_FIELDS = (
     "show_unreachable",
     "show_horizons",
     "show_trails",
+    "show_legend",
+    "show_vspace",
 )
 _MPC_FIELDS = (
     "horizon",
@@ -136,9 +143,28 @@ _FIELD_ORDER = (
 _VIEW_ONLY_FIELDS = frozenset({"speed", "time", "robot", "obstacle", "scale", *_VIEW_FIELDS})
 """Fields that never touch the simulation: applied even while a late job holds it."""
 _VIEW_ONLY_ACTIONS = frozenset(
-    {"play", "pause", "toggle_play", "live", "scrub", "export_toml", "export_log"}
+    {
+        "play",
+        "pause",
+        "toggle_play",
+        "live",
+        "scrub",
+        "export_toml",
+        "export_log",
+        "export_gif",
+        "fit_view",
+        "refused_drag",
+    }
 )
 """Actions that never change the simulation: done even while a late job holds it."""
+_NO_EDIT_ACTIONS = frozenset(
+    {"export_toml", "export_log", "export_gif", "fit_view", "refused_drag"}
+)
+"""Actions any page may ask for, whoever may edit."""
+
+
+WATCHER_REFUSAL = "this page watches: only the presenter edits"
+"""What a page that may not edit is told when it tries."""
 
 
 class Refused(ValueError):
@@ -287,6 +313,13 @@ class ViewerApp:
         One of `vompc_edu.sim.CONTROLLER_KINDS`.
     simulation
         An already built `Simulation` of `scenario` (skips building a second one).
+    may_edit
+        `may_edit(client) -> bool`: whether an edit from `client` is applied (default: every
+        client's is). A refused edit changes nothing and every page is sent the kept value;
+        the camera, Fit view and the exports are no edits. Calls from Python
+        (`client=None`) are always applied.
+    wake
+        The event set by every callback (a loop serving several apps passes one for all).
     """
 
     def __init__(
@@ -296,6 +329,8 @@ class ViewerApp:
         controller: str = "vompc",
         *,
         simulation: Simulation | None = None,
+        may_edit=None,
+        wake: threading.Event | None = None,
     ) -> None:
         if isinstance(scenario, str):
             scenario = load_scenario(scenario)
@@ -304,8 +339,16 @@ class ViewerApp:
                 f"controller must be one of {', '.join(CONTROLLER_KINDS)}, got {controller!r}"
             )
         self.server = server
-        self.wake = threading.Event()
+        self.wake = threading.Event() if wake is None else wake
         """Set by every callback so the loop thread ticks at once."""
+        self.may_edit = may_edit
+        self.refused_edits = 0
+        """Edits refused because their client may not edit (see `may_edit`)."""
+        self.closed = False
+        """Set by `close`: the session is let go and `tick` does nothing."""
+        self.disabled_writes = 0
+        """Times a control was disabled or enabled for every page (a per-page lock is then
+        sent again)."""
         self._state_lock = threading.RLock()
         self._inbox_lock = threading.Lock()
         self._fields: dict[str, object] = {}
@@ -357,6 +400,18 @@ class ViewerApp:
         self.tick()
 
     # =================================================================== public API
+    def show_banner(self, text: str) -> None:
+        """Show `text` at the top of the GUI panel ("" hides it)."""
+        self._write(self.gui.banner, content=f"**{text}**" if text else "", visible=bool(text))
+
+    def close(self) -> None:
+        """Let go of the session (its page has left): no more ticks, handles dropped."""
+        with self._state_lock:
+            self.playing = False
+            self.closed = True
+            self._scene.nodes.nodes.clear()
+            self._scene.last_drawn = {}
+
     @property
     def scene(self) -> ViewerScene:
         """The drawn scene (node registry and last drawn geometry)."""
@@ -443,6 +498,8 @@ class ViewerApp:
         """
         now = time.perf_counter() if now is None else float(now)
         with self._state_lock:
+            if self.closed:
+                return False
             try:
                 return self._tick(now)
             except Exception as exc:  # the server keeps running whatever happens
@@ -462,6 +519,18 @@ class ViewerApp:
             buffer = io.BytesIO()
             _uniform_log(self.sim.log).save(buffer)
             return buffer.getvalue()
+
+    def export_animation_gif(self, max_frames: int = EXPORT_GIF_FRAMES) -> bytes:
+        """The run so far as an animated GIF (`vompc_edu.plots.animate_run`), as bytes."""
+        import tempfile
+        from pathlib import Path
+
+        from vompc_edu.plots import animate_run
+
+        with self._state_lock, tempfile.TemporaryDirectory() as tmp:
+            path = Path(tmp) / "run.gif"
+            animate_run(_uniform_log(self.sim.log), path, max_frames=max_frames, dpi=64)
+            return path.read_bytes()
 
     def edited_scenario(self) -> Scenario:
         r"""The loaded scenario with the current settings and obstacles.
@@ -488,6 +557,7 @@ class ViewerApp:
         gui = self.server.gui
         g = SimpleNamespace()
         self.gui = g
+        g.banner = gui.add_markdown("", visible=False)
         g.message = gui.add_markdown("", visible=False)
         with gui.add_folder("Run"):
             g.play = gui.add_button("Play", hint="Play or pause the closed loop")
@@ -512,6 +582,13 @@ class ViewerApp:
             g.show_horizons = gui.add_checkbox("Predicted horizons", True)
             g.show_trails = gui.add_checkbox("Trails", True)
             g.scale = gui.add_number("Scale [m per m/s]", 4.0, step=0.5)
+            g.show_vspace = gui.add_checkbox(
+                "Velocity-space panel", True, hint="The selected robot's v_x, v_y plane"
+            )
+            g.show_legend = gui.add_checkbox("Legend", True)
+            g.fit_view = gui.add_button("Fit view", hint="Frame robots, obstacles and path")
+        with gui.add_folder("Legend") as g.legend_folder:
+            g.legend = gui.add_html(legend_html())
         with gui.add_folder("Obstacles"):
             g.obstacle = gui.add_dropdown("Obstacle", options=("-",))
             g.obs_position = gui.add_vector2("Position [m]", (0.0, 0.0), step=0.1)
@@ -542,6 +619,9 @@ class ViewerApp:
             g.upload = gui.add_upload_button("Upload TOML", mime_type=".toml")
             g.export_toml = gui.add_button("Export scenario (.toml)")
             g.export_log = gui.add_button("Export run log (.npz)")
+            g.export_gif = gui.add_button(
+                "Export animation (.gif)", hint="The run so far, for a slide (a few seconds)"
+            )
         with gui.add_folder("Readouts"):
             g.readout = gui.add_markdown("")
         self._plots_folder = gui.add_folder("Live plots", expand_by_default=False)
@@ -559,6 +639,8 @@ class ViewerApp:
             ("remove_obstacle", "remove_obstacle"),
             ("export_toml", "export_toml"),
             ("export_log", "export_log"),
+            ("export_gif", "export_gif"),
+            ("fit_view", "fit_view"),
         ):
             getattr(g, key).on_click(lambda event, _a=action: self.request(_a, client=event.client))
         g.upload.on_upload(self._on_upload)
@@ -622,6 +704,11 @@ class ViewerApp:
 
     def _on_gizmo(self, j: int, event) -> None:
         phase = getattr(event, "phase", "update")
+        if not self._allowed(getattr(event, "client", None)):
+            if phase == "end":  # the gizmo goes back for every page
+                self._scene.set_dragging(j, False)
+                self.request("refused_drag", client=event.client)
+            return
         pos = np.asarray(event.target.position, dtype=float)
         with self._inbox_lock:
             self._drags[j] = (float(pos[0]), float(pos[1]))
@@ -643,11 +730,11 @@ class ViewerApp:
     ) -> tuple[np.ndarray, np.ndarray]:
         """Top-down camera `(position, look_at)` [m] fitting `bounds` beside the GUI panel.
 
-        `bounds` `(xmin, ymin, xmax, ymax)` defaults to the scenario: the robots' start,
-        the obstacles' start and the leader's whole path. The camera looks straight down
-        from a point a hair south of the target, so +x is right and +y up on screen.
+        `bounds` `(xmin, ymin, xmax, ymax)` defaults to `scenario_bounds`; the page size and
+        field of view are the client's when it has reported its camera (see
+        `vompc_edu.viewer.framing.fit_camera`: the GUI panel and the toasts stay clear).
         """
-        xmin, ymin, xmax, ymax = self.scenario_bounds() if bounds is None else bounds
+        bounds = self.scenario_bounds() if bounds is None else bounds
         width_px, height_px, fov = 1280.0, 800.0, 75.0 * math.pi / 180
         if client is not None:
             # a camera not reported yet raises AssertionError in viser
@@ -656,30 +743,45 @@ class ViewerApp:
                 if cam.image_width and cam.image_height:
                     width_px, height_px = float(cam.image_width), float(cam.image_height)
                 fov = float(cam.fov)
-        panel_px = min(PANEL_PX, 0.45 * width_px)
-        free_px = max(width_px - panel_px, 0.3 * width_px)
-        tan_half = math.tan(fov / 2)
-        # pixels per metre at altitude a: (height_px / 2) / (a tan(fov / 2))
-        altitude = max(
-            (xmax - xmin) * (height_px / 2) / (tan_half * free_px),
-            (ymax - ymin) * (height_px / 2) / (tan_half * 0.92 * height_px),
-            1.0,
-        )
-        px_per_m = (height_px / 2) / (altitude * tan_half)
-        cx = (xmin + xmax) / 2 + (panel_px / 2) / px_per_m
-        cy = (ymin + ymax) / 2
-        return np.array([cx, cy - 1e-3 * altitude, altitude]), np.array([cx, cy, 0.0])
+        return fit_camera(bounds, width_px, height_px, fov)
 
-    def scenario_bounds(self, margin: float = 1.0) -> tuple[float, float, float, float]:
-        """`(xmin, ymin, xmax, ymax)` [m] of the robots' and obstacles' start and the path."""
+    def world_bounds(self, margin: float = 1.0, now: bool = False):
+        """`(xmin, ymin, xmax, ymax)` [m] of the robots, the obstacles and the leader's path.
+
+        The robots' and obstacles' start, or with `now` their positions in the drawn frame.
+        """
         sc = self.scenario
-        pts = [np.array([r.position for r in sc.robots], dtype=float).reshape(-1, 2)]
-        pts.append(np.asarray(self._leader_path, dtype=float).reshape(-1, 2))
-        if sc.obstacles:
-            pts.append(np.array([o.position for o in sc.obstacles], dtype=float))
-        allp = np.concatenate(pts)
+        frame = self.frame if now else None
+        if frame is not None:
+            pts = [frame.positions, frame.obstacle_positions]
+        else:
+            pts = [np.array([r.position for r in sc.robots], dtype=float)]
+            if sc.obstacles:
+                pts.append(np.array([o.position for o in sc.obstacles], dtype=float))
+        pts.append(np.asarray(self._leader_path, dtype=float))
+        allp = np.concatenate([np.asarray(p, dtype=float).reshape(-1, 2) for p in pts])
+        allp = allp[np.all(np.isfinite(allp), axis=1)]
         lo, hi = allp.min(axis=0) - margin, allp.max(axis=0) + margin
         return float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])
+
+    def scenario_bounds(self, margin: float = 1.0, now: bool = False):
+        """`world_bounds` and, when shown, the velocity-space panel beside them [m]."""
+        panel = self._scene.vspace.bounds() if self.options.show_vspace else None
+        return union_bounds(self.world_bounds(margin, now), panel)
+
+    def fit_view(self, client=None) -> None:
+        """Frame the robots and obstacles now, the leader's path and the panel.
+
+        For `client` (its own camera), or for every connected client.
+        """
+        bounds = self.scenario_bounds(now=True)
+        clients = [client] if client is not None else list(self.server.get_clients().values())
+        for c in clients:
+            position, look_at = self.camera_pose(c, bounds)
+            with warnings.catch_warnings(), contextlib.suppress(Exception):
+                warnings.filterwarnings("ignore", "Queued a .* on a closed connection")
+                c.camera.position = position
+                c.camera.look_at = look_at
 
     # ------------------------------------------------------------- GUI writing
     def _write(self, handle, **props) -> None:
@@ -693,6 +795,8 @@ class ViewerApp:
                 except (AttributeError, TypeError, ValueError):
                     pass
                 setattr(handle, key, value)
+                if key == "disabled":
+                    self.disabled_writes += 1
         finally:
             self._local.writing = False
             if "value" in props:
@@ -714,6 +818,25 @@ class ViewerApp:
             self._write(g.message, content=f"**{text}**", visible=True)
         else:
             self._write(g.message, visible=False)
+
+    def _allowed(self, client) -> bool:
+        """Whether an edit from `client` is applied (see `may_edit`)."""
+        return client is None or self.may_edit is None or bool(self.may_edit(client))
+
+    def _refuse_field(self, key: str, client) -> None:
+        """Put back the value a refused client typed into `key`, on every page."""
+        handle = getattr(self.gui, key)
+        known = self._known_values.get(id(handle), handle.value)
+        self._write(handle, value=known)
+        _resend_value(handle)
+        self._refuse_watcher(client)
+        self._dirty = True
+
+    def _refuse_watcher(self, client) -> None:
+        """Tell `client` (only) that its edit was refused: it may watch, not edit."""
+        self.refused_edits += 1
+        with contextlib.suppress(Exception):  # a closed connection must not stop the loop
+            client.add_notification("Refused", WATCHER_REFUSAL, auto_close_seconds=6.0, color="red")
 
     def _refuse(self, text: str, client=None) -> None:
         self._show_message(f"Refused: {text}")
@@ -800,12 +923,15 @@ class ViewerApp:
                 for j in sim.formation.neighbours(i)
             }
         )
+        self._scene.vspace.place(*panel_placement(self.world_bounds()))
         position, look_at = self.camera_pose()
         self.server.initial_camera.position = position
         self.server.initial_camera.look_at = look_at
         self._set_results(results)
         self._sync_gui_to_state()
         self._make_plots()
+        names = tuple(r.name for r in scenario.robots)
+        self._write(self.gui.legend, content=legend_html(names, vspace=True))
         self._dirty = True
         self._editor_dirty = True
         self._scene._grid_extent = None
@@ -1004,7 +1130,10 @@ class ViewerApp:
             if self._job is not None and key not in _VIEW_ONLY_FIELDS:
                 held_fields[key] = fields_[key]
                 continue
-            self._apply_field(key, fields_[key])
+            if self._allowed(fields_[key]):
+                self._apply_field(key, fields_[key])
+            else:
+                self._refuse_field(key, fields_[key])
         held_drags: dict[int, tuple[float, float]] = {}
         for j, xy in drags.items():
             if self._job is not None:
@@ -1084,6 +1213,9 @@ class ViewerApp:
     def _do_action(self, action: str, args: tuple, client) -> bool:
         """Do one queued action; `False` when it must wait for a late job (kept queued)."""
         g = self.gui
+        if action not in _NO_EDIT_ACTIONS and not self._allowed(client):
+            self._refuse_watcher(client)
+            return True
         if action in ("play", "toggle_play", "pause"):
             play = (not self.playing) if action == "toggle_play" else action == "play"
             self.playing = play
@@ -1124,6 +1256,18 @@ class ViewerApp:
             self._offer(
                 f"{self.scenario.name}_{self.controller}_log.npz", buffer.getvalue(), client
             )
+        elif action == "export_gif":
+            try:
+                content = self.export_animation_gif()
+            except ValueError as exc:
+                self._refuse(f"cannot export the animation: {_short(exc)}", client)
+                return True
+            self._offer(f"{self.scenario.name}_{self.controller}.gif", content, client)
+        elif action == "fit_view":
+            self.fit_view(client)
+        elif action == "refused_drag":
+            self._refuse_watcher(client)
+            self._dirty = True
         elif action == "upload":
             self._upload(args[0], args[1], client)
         elif action == "load":
@@ -1506,7 +1650,17 @@ class ViewerApp:
             leader_path=self._leader_path,
             robot_trails=robot_trails,
             obstacle_trails=obstacle_trails,
+            preferred_velocities=self._preferred_velocities(float(rec["times"][k])),
         )
+
+    def _preferred_velocities(self, t: float) -> np.ndarray:
+        """`(n, 2)` the tracking cost's reference velocity [m/s] at `t + dt`.
+
+        Every slot moves with the leader (eq. 14's references), so each robot's preferred
+        velocity is the leader's velocity at the step the first rows constrain.
+        """
+        v = np.asarray(self.scenario.leader.velocity(np.array([t + self.sim.dt])), dtype=float)
+        return np.repeat(v.reshape(-1, 2)[:1], self.sim.n_robots, axis=0)
 
     def _trails(self, k: int, names: tuple[str, ...]):
         """Robot samples up to step `k`; obstacle positions per step, NaN where broken.
@@ -1547,8 +1701,10 @@ class ViewerApp:
         """
         rec = self.sim.log.records
         track = self._tracks.get(name)
-        if track is None or track["serial"] != self._log_serial or not (
-            track["first"] <= first and track["upto"] <= k
+        if (
+            track is None
+            or track["serial"] != self._log_serial
+            or not (track["first"] <= first and track["upto"] <= k)
         ):
             track = {"serial": self._log_serial, "first": first, "upto": first, "last": None}
             track["steps"], track["points"] = [], []
@@ -1618,6 +1774,7 @@ class ViewerApp:
             ),
         )
         self._write(g.live, disabled=frame.live)
+        self._write(g.legend_folder, visible=self.options.show_legend)
         self._write(g.readout, content=self._readout(frame))
         if self._editor_dirty:
             self._sync_obstacle_editor()

@@ -1,26 +1,27 @@
-r"""Accuracy: closed-loop cost of one QP per step against iterated QPs and a nonlinear MPC.
+r"""Accuracy: the default controller against the converged iteration, a nonlinear MPC and ORCA.
 
-    python benchmarks/bench_accuracy.py [--quick]
+    python benchmarks/bench_accuracy.py [--quick] [--nmpc] [--seeds N]
 
-Scenario 2 (ASR, three robots, two obstacles) in closed loop with
+Scenario 2 (ASR, three robots, two obstacles) and the first `N` encounters of the packaged
+`encounters` study, in closed loop with
 
-* the real-time iteration (`max_iterations = 1`, the library's default);
-* successive linearisation iterated to convergence (`max_iterations = 5`,
-  `iteration_tol = 1e-3` N);
+* the library's default controller;
+* the previous default (the paper's OCA rows on every horizon step with t_h = 5 s, the
+  shifted-plan guess, one QP per step);
+* the successive linearisation iterated to convergence (`max_iterations = 50`,
+  `iteration_tol = 1e-4` N, with the line search);
 * a full nonlinear MPC (`CasadiNMPC`): multiple shooting with the exact RK4 of the ASR as
-  equality constraints, the same cost with the exact world velocity, the same OCA rows
-  (computed at the previous solution shifted, like the library's) on the exact world
-  velocity of each predicted state, per-row slack with the same penalty, solved by IPOPT
-  (CasADi, `tol = 1e-8`) warm-started from the shifted previous solution.
+  equality constraints, the same cost with the exact world velocity, the default's
+  avoidance rows on the exact predicted states (the OCA row of eq. (13) on the first
+  `vo_steps` steps, computed at the previous solution shifted like the library's, and the
+  exact separation from each disc beyond), per-row slack with the same penalty, solved by
+  IPOPT (CasADi, `tol = 1e-8`) warm-started from the shifted previous solution;
+* ORCA (`vompc_edu.baselines.ORCAController`).
 
-The closed-loop cost is the stage cost of `vompc_edu.settings` evaluated on what happened:
-
-$$ J = \sum_{k=1}^{K} \sum_i \big( w_p \|p_{ik} - (p_r + d_i)\|^2 + w_v \|v_{ik} - v_r\|^2
-   + w_f \sum_j \|p_{ik} - p_{jk} - (d_i - d_j)\|^2 + w_g\, g^T x_{ik}^2 \big)
-   + \sum_{k=0}^{K-1} \sum_i w_u \|\tau_{ik}\|^2 $$
-
-(no terminal weight, no slack). `--quick` runs the first 30 s (holding both encounters)
-and leaves out the nonlinear MPC unless `--nmpc` is given.
+The closed-loop cost is `vompc_edu.metrics.closed_loop_cost`, the stage cost of
+`vompc_edu.settings` evaluated on what happened (no terminal weight, no slack).
+`--quick` runs the first 30 s of scenario 2 and 4 encounters, and leaves out the nonlinear
+MPC unless `--nmpc` is given.
 """
 
 from __future__ import annotations
@@ -239,8 +240,8 @@ def controllers_compared(horizon: int, with_nmpc: bool) -> dict[str, tuple[dict,
     """Name -> (settings changes, kind) of the compared controllers, the default first."""
     out = {
         "default": ({}, "vompc"),
-        "previous default (paper rows, shifted guess, 1 QP)": (
-            {"vo_steps": horizon, "guess": "shifted", "max_iterations": 1},
+        "previous default (paper rows, t_h = 5 s, shifted guess, 1 QP)": (
+            {"vo_steps": horizon, "tau": 5.0, "guess": "shifted", "max_iterations": 1},
             "vompc",
         ),
         "converged (line search, 1e-4 N)": (

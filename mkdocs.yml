@@ -96,6 +96,7 @@ nav:
       - 4 Formation tracking: notebooks/04_formation_tracking.ipynb
       - 5 VO-MPC with moving obstacles: notebooks/05_vompc_moving_obstacles.ipynb
       - 6 Solvers compared: notebooks/06_solvers_compared.ipynb
+      - 7 Capstone, a study of your own: notebooks/07_capstone_study.ipynb
   - API reference:
       - api/index.md
       - vompc_edu.geometry: api/geometry.md

@@ -58,8 +58,9 @@ def _library_names():
     return names
 
 
-def test_the_six_lectures_are_there_in_order():
-    assert [p.name[:3] for p in NOTEBOOKS] == ["01_", "02_", "03_", "04_", "05_", "06_"]
+def test_the_lectures_and_the_capstone_are_there_in_order():
+    assert [p.name[:3] for p in NOTEBOOKS] == ["01_", "02_", "03_", "04_", "05_", "06_", "07_"]
+    assert NOTEBOOKS[-1].name == "07_capstone_study.ipynb"
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=IDS)

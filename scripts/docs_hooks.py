@@ -136,12 +136,29 @@ def execute_notebook(source: Path, dest: Path | None = None) -> float:
         env=kernel_environment(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
     )
     seconds = time.perf_counter() - start
+    _drop_widget_views(nb)
     nb.metadata[STAMP_KEY] = {"stamp": stamp, "seconds": round(seconds, 2)}
     dest.parent.mkdir(parents=True, exist_ok=True)
     tmp = dest.with_name(f".{dest.name}.{os.getpid()}.tmp")
     nbformat.write(nb, tmp)
     os.replace(tmp, dest)
     return seconds
+
+
+WIDGET_VIEW = "application/vnd.jupyter.widget-view+json"
+
+
+def _drop_widget_views(nb) -> None:
+    """Keep an executed notebook's widgets (the sliders of notebooks 1 and 5) as text only.
+
+    Sliders need a live kernel; with their views and state kept, the rendered page would
+    load a widget manager from a CDN to draw sliders that move nothing. Each view keeps its
+    `text/plain` form.
+    """
+    nb.metadata.pop("widgets", None)
+    for cell in nb.cells:
+        for output in cell.get("outputs", []):
+            output.get("data", {}).pop(WIDGET_VIEW, None)
 
 
 def ensure_notebooks(workers: int | None = None) -> dict[str, float]:

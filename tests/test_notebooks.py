@@ -146,6 +146,31 @@ def test_solution_cells_are_collapsed_and_tagged(path):
             assert cell["metadata"].get("jupyter", {}).get("source_hidden") is True
 
 
+SLIDERS = {"p_bx", "p_by", "v_bx", "v_by", "t_h", "responsibility"}
+
+
+@pytest.mark.parametrize("path", [NOTEBOOKS[0], NOTEBOOKS[4]], ids=[IDS[0], IDS[4]])
+def test_sliders_move_the_obstacle_the_vo_horizon_and_the_responsibility(path):
+    """An ipywidgets `interactive` takes p_B, v_B, t_h and the responsibility, and its drawing
+    function is also called once directly, so that the executed notebook shows a figure."""
+    code = "\n".join(
+        "\n".join(line for line in _source(c).splitlines() if not line.lstrip().startswith("%"))
+        for c in _cells(path, "code")
+    )
+    tree = ast.parse(code)
+    calls = [n for n in ast.walk(tree) if isinstance(n, ast.Call)]
+    interactive = [c for c in calls if getattr(c.func, "attr", None) == "interactive"]
+    assert len(interactive) == 1
+    assert {k.arg for k in interactive[0].keywords} == SLIDERS
+    defined = {n.name for n in ast.walk(tree) if isinstance(n, ast.FunctionDef)}
+    direct = {
+        c.func.id
+        for c in calls
+        if isinstance(c.func, ast.Name) and c.func.id in defined and not c.args and not c.keywords
+    }
+    assert any(name.startswith("draw_") for name in direct), "the figure is drawn once directly"
+
+
 @pytest.mark.slow
 @pytest.mark.timeout(900)
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=IDS)
@@ -157,3 +182,6 @@ def test_notebook_runs_top_to_bottom(path):
     assert not [o for o in outputs if o["output_type"] == "error"]
     figures = [o for o in outputs if "image/png" in o.get("data", {})]
     assert figures, f"{path.name} draws no figure"
+    # sliders are kept as text: their state would make the page load a widget manager
+    assert "widgets" not in json.loads(executed.read_text(encoding="utf-8"))["metadata"]
+    assert not [o for o in outputs if hooks.WIDGET_VIEW in o.get("data", {})]

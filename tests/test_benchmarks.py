@@ -48,7 +48,7 @@ HORIZON = 6
 @pytest.fixture(scope="module")
 def recorded():
     """Scenario 2 at N = 6, two instants near the obstacles, all three robots."""
-    sim, instants = record_instants(paper_scenario(horizon=HORIZON), range(44, 46))
+    sim, instants = record_instants(paper_scenario(horizon=HORIZON), range(64, 66))
     attach_references(instants)
     return sim, instants
 

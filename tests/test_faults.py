@@ -81,7 +81,7 @@ KIND = {k: v.split(":")[0] for k, v in STATUS.items()}
 
 def faulty_simulation(scenario=HEAD_ON, fault="raise", fails=lambda call: True, **settings):
     """A simulation whose robots' chosen solver is a `FaultyUnit`."""
-    changes = {"solver": "daqp", **settings}
+    changes = {"solver": "daqp", "max_iterations": 1, **settings}  # one QP: one fallback chain
     sim = Simulation(scenario, settings=scenario.mpc.with_changes(**changes))
     for c in sim.controllers:
         c.solver = FaultyUnit(c.structure, c.settings.time_limit, fault, fails)

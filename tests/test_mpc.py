@@ -137,7 +137,8 @@ def asr():
 
 
 def asr_controller(asr, **changes):
-    settings = MPCSettings(**{**NO_VO, **changes})
+    """One QP per step (the real-time iteration) unless `changes` say otherwise."""
+    settings = MPCSettings(**{**NO_VO, "max_iterations": 1, **changes})
     return VOMPCController(asr, settings, CRUISE, offset=(0.0, 0.5))
 
 
@@ -281,7 +282,7 @@ def test_globalised_iteration_lowers_the_merit_and_plans_on_the_nonlinear_model(
 
 
 def test_step_result_is_finite_and_shaped(asr):
-    settings = MPCSettings(horizon=12)
+    settings = MPCSettings(horizon=12, max_iterations=1)
     team_states = np.array(
         [asr.make_state([0.0, 0.0]), asr.make_state([1.5, 0.5]), asr.make_state([-1.0, 1.0])]
     )
@@ -384,7 +385,8 @@ def test_build_qp_is_the_qp_make_step_solves(asr):
     import qpsolvers
 
     obstacles = Obstacles([[1.5, 0.45]], [[-0.2, 0.0]], [0.35])
-    c = VOMPCController(asr, MPCSettings(), CRUISE, offset=(0.0, 0.5), n_obstacles=1)
+    one_qp = MPCSettings(max_iterations=1)  # the QP build_qp prints is the one make_step solves
+    c = VOMPCController(asr, one_qp, CRUISE, offset=(0.0, 0.5), n_obstacles=1)
     x0 = asr.make_state(*X0_ASR_ARGS)
     for form in ("sparse", "condensed"):
         qp = c.build_qp(x0, 0.0, obstacles, form=form)
@@ -394,9 +396,9 @@ def test_build_qp_is_the_qp_make_step_solves(asr):
         assert sol.found
         u0 = np.asarray(sol.x)[qp.layout["u"]][: asr.nu]
         assert c.plan is None  # building does not solve
-        res = VOMPCController(
-            asr, MPCSettings(), CRUISE, offset=(0.0, 0.5), n_obstacles=1
-        ).make_step(x0, 0.0, obstacles)
+        res = VOMPCController(asr, one_qp, CRUISE, offset=(0.0, 0.5), n_obstacles=1).make_step(
+            x0, 0.0, obstacles
+        )
         # make_step's solver may be PIQP (many slacks at this cold start): its stated 1e-5
         # on recorded QPs, with margin for this first, poorly conditioned step
         assert np.allclose(u0, res.input, atol=1e-4)

@@ -813,7 +813,7 @@ class VOMPCController:
             build_time += sol.assemble_time
             assemble_time += sol.assemble_time
             solve_time += sol.solve_time
-            primary_status = sol.status
+            chosen_status = sol.status
             if not sol.found:
                 for unit in self._fallback_units():
                     sol = unit.solve(stage, **budget())
@@ -824,8 +824,11 @@ class VOMPCController:
                     if sol.found:
                         fallback = "backend"
                         break
-            if not sol.found:
-                break  # keep an earlier iteration's plan, if there is one
+            if not sol.found:  # keep an earlier iteration's plan and its status, if any
+                if solution is None:
+                    primary_status = chosen_status
+                break
+            primary_status = chosen_status
             globalised = s.line_search and s.max_iterations > 1 and s.guess == "rollout"
             if globalised:
                 t_ls = time.perf_counter()
@@ -840,9 +843,7 @@ class VOMPCController:
                     break
                 sol, change = found, step
             else:
-                change = (
-                    np.inf if solution is None else float(np.max(np.abs(sol.U - solution.U)))
-                )
+                change = np.inf if solution is None else float(np.max(np.abs(sol.U - solution.U)))
             solution = sol
             Ug = sol.U.copy()
             Xg = self._rollout_guess(x0, Ug) if s.guess == "rollout" else None

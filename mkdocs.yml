@@ -73,6 +73,7 @@ nav:
   - Home: index.md
   - Getting started: getting-started.md
   - The viewer: viewer.md
+  - 'Viewer lab: predict, then run': viewer-lab.md
   - Theory:
       - theory/index.md
       - Notation: theory/notation.md

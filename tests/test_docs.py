@@ -6,6 +6,7 @@ objects that exist, that the map covers every numbered equation and Algorithm 1'
 that the figure script draws every image the pages show.
 """
 
+import ast
 import dataclasses
 import importlib
 import importlib.util
@@ -190,3 +191,105 @@ def test_python_examples_in_the_page_run(page, tmp_path, monkeypatch):
     namespace: dict = {}
     for block in blocks:
         exec(compile(block, f"{page.name}: example", "exec"), namespace)
+
+
+VIEWER = ROOT / "vompc_edu" / "viewer"
+
+
+def _label_values(node, loops: dict, module) -> list[str]:
+    """The labels a `gui.add_*` call's first argument takes: a string, or an f-string whose
+    names are the variables of enclosing `for NAME in MODULE_CONSTANT` loops."""
+    if isinstance(node, ast.Constant) and isinstance(node.value, str):
+        return [node.value]
+    if not isinstance(node, ast.JoinedStr):
+        return []
+    values = [""]
+    for part in node.values:
+        if isinstance(part, ast.Constant):
+            values = [v + part.value for v in values]
+        elif isinstance(part.value, ast.Name) and part.value.id in loops:
+            options = getattr(module, loops[part.value.id])
+            values = [v + str(o) for v in values for o in options]
+        else:
+            return []
+    return values
+
+
+def viewer_controls() -> set[str]:
+    """Every control of the viewer's panel as "Folder › Label", read from the viewer's source.
+
+    A control is a `*.add_<kind>(label, ...)` call inside a `with *.add_folder(name)` block of
+    a module of `vompc_edu.viewer`; a folder alone is "Folder".
+    """
+    controls: set[str] = set()
+    for path in sorted(VIEWER.glob("*.py")):
+        module = importlib.import_module(f"vompc_edu.viewer.{path.stem}")
+
+        def visit(node, folder, loops, module=module):
+            if isinstance(node, ast.With):
+                for item in node.items:
+                    call = item.context_expr
+                    if (
+                        isinstance(call, ast.Call)
+                        and isinstance(call.func, ast.Attribute)
+                        and call.func.attr == "add_folder"
+                        and call.args
+                    ):
+                        (name,) = _label_values(call.args[0], loops, module)
+                        controls.add(name)
+                        for child in node.body:
+                            visit(child, name, loops)
+                        return
+            if (
+                isinstance(node, ast.For)
+                and isinstance(node.target, ast.Name)
+                and isinstance(node.iter, ast.Name)
+                and hasattr(module, node.iter.id)
+            ):
+                loops = {**loops, node.target.id: node.iter.id}
+            if (
+                folder
+                and isinstance(node, ast.Call)
+                and isinstance(node.func, ast.Attribute)
+                and node.func.attr.startswith("add_")
+                and node.func.attr != "add_folder"
+                and node.args
+            ):
+                for label in _label_values(node.args[0], loops, module):
+                    controls.add(f"{folder} › {label}")
+            for child in ast.iter_child_nodes(node):
+                visit(child, folder, loops)
+
+        visit(ast.parse(path.read_text()), None, {})
+    return controls
+
+
+def test_viewer_controls_are_read_from_the_source():
+    controls = viewer_controls()
+    # a plain label, a label built in a loop over the cost weights, the other module's folder
+    source = (VIEWER / "app.py").read_text()
+    assert '"VO horizon tau [s]"' in source
+    assert "MPC › VO horizon tau [s]" in controls
+    assert "MPC › Weight formation" in controls
+    assert "Presenter › Become presenter" in controls
+    assert "MPC › Weight nonsense" not in controls
+    assert "Run › Fit view" not in controls, "a control is named with its own folder"
+
+
+def test_viewer_lab_has_six_tasks_each_predicted_before_it_is_run():
+    text = (DOCS / "viewer-lab.md").read_text()
+    tasks = re.split(r"^## Task \d+: ", text, flags=re.M)[1:]
+    assert len(tasks) == 6
+    for k, task in enumerate(tasks, start=1):
+        predict, run = task.find("**Predict.**"), task.find("**Run.**")
+        answer = task.find('??? note "What you should see"')
+        assert 0 <= predict < run < answer, f"task {k}: Predict, then Run, then the answer"
+    assert "--mode present" in text
+    assert "--mode sandbox" in text
+
+
+def test_viewer_lab_names_real_controls():
+    named = set(re.findall(r"`([^`]+ › [^`]+)`", (DOCS / "viewer-lab.md").read_text()))
+    assert len(named) > 15
+    missing = named - viewer_controls()
+    assert not missing, f"not controls of the viewer: {sorted(missing)}"

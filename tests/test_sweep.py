@@ -729,3 +729,24 @@ def test_report_compares_variants_and_pairs_them_with_orca_seed_by_seed():
         assert paired.loc[v, "tracking_difference_median"] == pytest.approx((mine - ref).median())
     # the variants' own setting columns are not reported as varied settings
     assert not any(k.startswith("by_") for k in tables)
+
+
+def test_paired_table_pairs_each_seed_within_each_grid_point():
+    rng = np.random.default_rng(4)
+    seeds, counts = 10, ("[1, 1]", "[2, 2]")
+    rows = [
+        {"variant": v, "controller": kind, "seed_index": k, "encounters.count": c}
+        for v, kind in (("a", "vompc"), ("ref", "orca"))
+        for c in counts
+        for k in range(seeds)
+    ]
+    df = synthetic_results(rng, n=len(rows)).drop(columns=["controller", "horizon"])
+    df = pd.concat([df, pd.DataFrame(rows)], axis=1)
+    df["status"] = "ok"
+    paired = summary_tables(df)["paired"].set_index("controller")
+    assert paired.loc["a", "seeds"] == seeds * len(counts)
+    mine = df[df["variant"] == "a"].set_index(["seed_index", "encounters.count"])
+    ref = df[df["variant"] == "ref"].set_index(["seed_index", "encounters.count"])
+    diff = mine["mean_tracking_error"] - ref["mean_tracking_error"]
+    assert paired.loc["a", "tracks_better"] == pytest.approx(float((diff < 0).mean()))
+    assert paired.loc["a", "tracking_difference_median"] == pytest.approx(diff.median())

@@ -867,6 +867,14 @@ class VOMPCController:
             slack = slack_first = np.zeros(self.structure.slots)
             solver_name, backend, objective = "", "", math.nan
         halfplanes = self._halfplane_rows(rows, X)
+        if merit is not None and solution is not None and halfplanes.used:
+            # the globalised plan is the nonlinear rollout, not the QP's prediction: its first
+            # rows' slack is what they actually lack on the velocity about to be applied
+            used = halfplanes.used
+            lack = np.maximum(halfplanes.violation[0], 0.0)
+            slack_first = np.asarray(slack_first, dtype=float).copy()
+            slack_first[:used] = lack
+            slack = np.maximum(np.asarray(slack, dtype=float)[: slack_first.size], slack_first)
         self._plan_X, self._plan_U, self._plan_time = X, U, t
         return StepResult(
             input=U[0].copy(),

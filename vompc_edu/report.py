@@ -333,8 +333,9 @@ def summary_tables(df) -> dict[str, Any]:
 def _paired_table(ok, variants: list[str]):
     """Each variant against the reference on the same encounters (common random numbers).
 
-    The reference is the first variant run by ORCA, else the first variant. Per variant:
-    the seeds both finished, the share of them in which the variant's mean tracking error is
+    The reference is the first variant run by ORCA, else the first variant. An encounter is a
+    seed together with the grid point's other axes (`encounters.count`, ...). Per variant:
+    the encounters both finished, the share of them in which the variant's mean tracking error is
     lower than the reference's, the median of the per-seed difference [m], and the seeds in
     which only the variant or only the reference collided.
     """
@@ -343,12 +344,25 @@ def _paired_table(ok, variants: list[str]):
     kinds = ok.groupby("controller")["controller_kind"].first()
     orca = [v for v in variants if kinds.get(v) == "orca"]
     reference = orca[0] if orca else variants[0]
-    ref = ok[ok["controller"] == reference].set_index("seed_index")
+    # one encounter: its seed and the grid point apart from the variant's own settings
+    axes = [
+        c
+        for c in ok.columns
+        if (c.startswith(("encounters.", "weights.")) or c == "duration")
+        and not _variant_field(ok, c)
+    ]
+    keys = ["seed_index", *axes]
+
+    def by_encounter(frame):
+        index = frame[keys].astype(str).agg("|".join, axis=1)
+        return frame.set_index(index)
+
+    ref = by_encounter(ok[ok["controller"] == reference])
     rows = []
     for v in variants:
         if v == reference:
             continue
-        g = ok[ok["controller"] == v].set_index("seed_index")
+        g = by_encounter(ok[ok["controller"] == v])
         common = g.index.intersection(ref.index)
         if not len(common):
             continue
@@ -359,7 +373,7 @@ def _paired_table(ok, variants: list[str]):
             {
                 "controller": _label(v),
                 "reference": _label(reference),
-                "seeds": len(common),
+                "seeds": len(common),  # encounters compared
                 "tracks_better": float((diff < 0).mean()),
                 "tracking_difference_median": float(diff.median()),
                 "only_it_collided": int((mine & ~theirs).sum()),

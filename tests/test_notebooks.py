@@ -151,17 +151,23 @@ SLIDERS = {"p_bx", "p_by", "v_bx", "v_by", "t_h", "responsibility"}
 
 @pytest.mark.parametrize("path", [NOTEBOOKS[0], NOTEBOOKS[4]], ids=[IDS[0], IDS[4]])
 def test_sliders_move_the_obstacle_the_vo_horizon_and_the_responsibility(path):
-    """An ipywidgets `interactive` takes p_B, v_B, t_h and the responsibility, and its drawing
-    function is also called once directly, so that the executed notebook shows a figure."""
+    """Sliders (ipywidgets) for p_B, v_B, t_h and the responsibility, made by the notebook's
+    `slider`, redraw the figure; the drawing function is also called once directly, so that
+    the executed notebook shows a figure."""
     code = "\n".join(
         "\n".join(line for line in _source(c).splitlines() if not line.lstrip().startswith("%"))
         for c in _cells(path, "code")
     )
     tree = ast.parse(code)
     calls = [n for n in ast.walk(tree) if isinstance(n, ast.Call)]
-    interactive = [c for c in calls if getattr(c.func, "attr", None) == "interactive"]
-    assert len(interactive) == 1
-    assert {k.arg for k in interactive[0].keywords} == SLIDERS
+    sliders = [
+        c
+        for c in calls
+        if {k.arg for k in c.keywords} == SLIDERS
+        and all(getattr(k.value.func, "id", None) == "slider" for k in c.keywords)
+    ]
+    assert len(sliders) == 1
+    assert any(getattr(c.func, "attr", None) == "observe" for c in calls), "a move redraws"
     defined = {n.name for n in ast.walk(tree) if isinstance(n, ast.FunctionDef)}
     direct = {
         c.func.id

@@ -33,11 +33,11 @@ MALFORMED = {
     "unknown_neighbour": (("neighbours = []", 'neighbours = ["ghost"]'), ("neighbours", "ghost")),
     "unknown_model": (('name = "asr"', 'name = "submarine"'), ("model.name", "submarine")),
     "unknown_solver": (
-        ("tau = 5.0", 'tau = 5.0\nsolver = "nonexistent"'),
+        ("tau = 2.0", 'tau = 2.0\nsolver = "nonexistent"'),
         ("mpc.solver", "nonexistent"),
     ),
     "unknown_backend": (
-        ("tau = 5.0", 'tau = 5.0\nbackend = "fortran"'),
+        ("tau = 2.0", 'tau = 2.0\nbackend = "fortran"'),
         ("mpc.backend", "fortran"),
     ),
     "toml_syntax": (("[model]", "[model"), ()),

@@ -29,7 +29,7 @@ OWN_PAGES = sorted(
     p
     for p in DOCS.rglob("*.md")
     if p.relative_to(DOCS).as_posix()
-    not in {"viewer.md", "sweeps.md", "benchmarks.md", "scenario-format.md"}
+    not in {"viewer.md", "sweeps.md", "vo-vs-mpc.md", "benchmarks.md", "scenario-format.md"}
 )
 
 

@@ -482,7 +482,7 @@ def test_planned_velocities_satisfy_every_row_up_to_the_slack():
 
 
 def test_separation_rows_are_tangent_half_planes_of_the_inflated_disc_at_the_guess():
-    model, c, obstacles = di_with_obstacle()
+    model, c, obstacles = di_with_obstacle(passing_angle=0.0)
     s = c.settings
     N, dt, K = s.horizon, s.dt, s.vo_steps
     x0 = model.make_state([0.0, 0.0], [0.3, 0.0])
@@ -508,6 +508,24 @@ def test_separation_rows_are_tangent_half_planes_of_the_inflated_disc_at_the_gue
         # dips exactly to the true radius at its middle
         half = 0.5 * np.sqrt(across @ across)
         assert np.sqrt(r_eff**2 - half**2) == pytest.approx(r, abs=1e-12)
+
+
+def test_separation_rows_turn_clockwise_about_their_tangent_point_by_the_passing_angle():
+    angle = 0.1
+    model, plain, obstacles = di_with_obstacle(passing_angle=0.0)
+    _, turned, _ = di_with_obstacle(passing_angle=angle)
+    x0 = model.make_state([0.0, 0.0], [0.3, 0.0])
+    a = plain.build_stage(x0, 0.0, obstacles)
+    b = turned.build_stage(x0, 0.0, obstacles)
+    rot = np.array([[np.cos(angle), np.sin(angle)], [-np.sin(angle), np.cos(angle)]])
+    for k in range(plain.settings.vo_steps, plain.settings.horizon):
+        n = -a.G[k, 0, :2]
+        np.testing.assert_allclose(-b.G[k, 0, :2], rot @ n, atol=1e-12)
+        # the plain row is n . p >= n . o + r'; its tangent point o + r' n is on the turned line
+        o = plain.separation_discs(obstacles, None)[0][k, 0]
+        r_eff = -a.h[k, 0] - n @ o
+        tangent = o + r_eff * n
+        assert -b.G[k, 0, :2] @ tangent == pytest.approx(-b.h[k, 0], abs=1e-9)
 
 
 def test_planned_positions_keep_the_separation_up_to_the_slack():

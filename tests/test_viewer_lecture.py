@@ -198,18 +198,20 @@ def _to_velocity(app, points):
 
 def test_the_panel_draws_the_library_rows_and_chosen_velocity_of_the_selected_robot(app):
     app.gui.robot.value = "asr2"
-    for _ in range(42):  # into asr2's encounter, where its rows bind
+    lines = []
+    for _ in range(80):  # on into asr2's encounter, until one of its rows can bind
         app.request("step")
         app.tick()
-    i = app.options.selected
-    assert i == 1
-    result = app.results[i]
-    hp = result.halfplanes
-    drawn = app.scene.last_drawn
+        result = app.results[app.options.selected]
+        hp = result.halfplanes
+        drawn = app.scene.last_drawn
+        lines = [m for m in range(hp.used) if f"/vspace/oca/{m}/line" in drawn]
+        if lines:
+            break
+    assert app.options.selected == 1
     assert "/vspace" in app.scene.nodes
     assert app.scene.nodes.nodes["/vspace"].visible
-    lines = [m for m in range(hp.used) if f"/vspace/oca/{m}/line" in drawn]
-    assert lines, "no half-plane in the window"
+    assert lines, "no half-plane in the window during asr2's encounter"
     for m in lines:
         v = _to_velocity(app, drawn[f"/vspace/oca/{m}/line"])
         np.testing.assert_allclose(v @ hp.normals[0, m], hp.offsets[0, m], atol=1e-9)

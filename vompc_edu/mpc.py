@@ -624,9 +624,18 @@ class VOMPCController:
         dist[tiny] = 1.0
         n = d / dist[..., None]
         n[tiny] = (1.0, 0.0)  # a guess on the centre: any direction is a tangent
+        point = o + radius[..., None] * n  # the tangent point on the inflated circle
+        a = self.settings.passing_angle
+        if a > 0:
+            # turned clockwise about the tangent point, as the OCA rows are turned to pass on
+            # the right: a disc closing in straight along the line of sight (from behind,
+            # faster than the robot) then rewards a step to the side, which the plain
+            # tangent does not see to first order
+            c, sn = math.cos(a), math.sin(a)
+            n = np.stack([c * n[..., 0] + sn * n[..., 1], -sn * n[..., 0] + c * n[..., 1]], -1)
         G[first:, :used, :] = 0.0
         G[first:, :used, :2] = -n
-        h[first:, :used] = -(np.einsum("kmi,kmi->km", n, o) + radius)
+        h[first:, :used] = -np.einsum("kmi,kmi->km", n, point)
 
     def _sources(self, obstacles: Obstacles, team: TeamPlan | None) -> list[tuple[str, int]]:
         s = self.settings

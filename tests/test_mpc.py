@@ -510,7 +510,7 @@ def test_separation_rows_are_tangent_half_planes_of_the_inflated_disc_at_the_gue
         assert np.sqrt(r_eff**2 - half**2) == pytest.approx(r, abs=1e-12)
 
 
-def test_separation_rows_turn_clockwise_about_their_tangent_point_by_the_passing_angle():
+def test_rows_of_a_disc_closing_along_the_line_of_sight_turn_by_the_passing_angle():
     angle = 0.1
     model, plain, obstacles = di_with_obstacle(passing_angle=0.0)
     _, turned, _ = di_with_obstacle(passing_angle=angle)
@@ -518,14 +518,29 @@ def test_separation_rows_turn_clockwise_about_their_tangent_point_by_the_passing
     a = plain.build_stage(x0, 0.0, obstacles)
     b = turned.build_stage(x0, 0.0, obstacles)
     rot = np.array([[np.cos(angle), np.sin(angle)], [-np.sin(angle), np.cos(angle)]])
-    for k in range(plain.settings.vo_steps, plain.settings.horizon):
+    s = plain.settings
+    dt = s.dt
+    # the zero-input guess: constant velocity; the obstacle comes head on along the line
+    guess = x0[:2] + 0.3 * dt * np.arange(s.horizon + 1)[:, None] * np.array([1.0, 0.0])
+    centres = (
+        obstacles.positions[0] + dt * np.arange(s.horizon + 1)[:, None] * (obstacles.velocities[0])
+    )
+    turned_rows = 0
+    for k in range(s.vo_steps, s.horizon):
         n = -a.G[k, 0, :2]
-        np.testing.assert_allclose(-b.G[k, 0, :2], rot @ n, atol=1e-12)
+        gap = guess[k + 1] - centres[k + 1]
+        move = gap - (guess[k] - centres[k])
+        along = move @ gap / np.linalg.norm(gap)
+        closing = along < 0 and (move @ move - along**2) < 0.25 * along**2
+        want = rot @ n if closing else n
+        np.testing.assert_allclose(-b.G[k, 0, :2], want, atol=1e-12)
+        turned_rows += bool(closing)
         # the plain row is n . p >= n . o + r'; its tangent point o + r' n is on the turned line
         o = plain.separation_discs(obstacles, None)[0][k, 0]
         r_eff = -a.h[k, 0] - n @ o
         tangent = o + r_eff * n
         assert -b.G[k, 0, :2] @ tangent == pytest.approx(-b.h[k, 0], abs=1e-9)
+    assert 0 < turned_rows < s.horizon - s.vo_steps  # closing rows turn, the others do not
 
 
 def test_planned_positions_keep_the_separation_up_to_the_slack():

@@ -626,13 +626,17 @@ class VOMPCController:
         n[tiny] = (1.0, 0.0)  # a guess on the centre: any direction is a tangent
         point = o + radius[..., None] * n  # the tangent point on the inflated circle
         a = self.settings.passing_angle
-        if a > 0:
-            # turned clockwise about the tangent point, as the OCA rows are turned to pass on
-            # the right: a disc closing in straight along the line of sight (from behind,
-            # faster than the robot) then rewards a step to the side, which the plain
-            # tangent does not see to first order
+        # a disc closing in along the line of sight (head on, or from behind faster than the
+        # robot) gives the plain tangent no first-order reason to step aside: those rows are
+        # turned clockwise about the tangent point, as the OCA rows are turned to pass on the
+        # right; rows of a crossing disc stay tangents
+        closing = (along < 0.0) & (across < 0.25 * along * along)
+        if a > 0 and np.any(closing):
             c, sn = math.cos(a), math.sin(a)
-            n = np.stack([c * n[..., 0] + sn * n[..., 1], -sn * n[..., 0] + c * n[..., 1]], -1)
+            turned = np.stack(
+                [c * n[..., 0] + sn * n[..., 1], -sn * n[..., 0] + c * n[..., 1]], axis=-1
+            )
+            n = np.where(closing[..., None], turned, n)
         G[first:, :used, :] = 0.0
         G[first:, :used, :2] = -n
         h[first:, :used] = -np.einsum("kmi,kmi->km", n, point)

@@ -1018,6 +1018,7 @@ def test_a_late_scenario_load_keeps_the_session_until_it_is_ready(app, monkeypat
 
     app.gui.time_limit.value = 0.05
     app.tick()
+    assert app.wait_idle(30.0)  # the re-solve of the time-limit edit is over before the load
     gate = threading.Event()
 
     class Held(Simulation):

@@ -60,6 +60,7 @@ def buf_steps0(n: int) -> np.ndarray:
 
 
 _STEPS: dict[int, np.ndarray] = {}
+_NO_ROBOTS = np.zeros(0, dtype=int)
 
 
 def _as_array(value, shape: tuple[int | None, ...], name: str) -> np.ndarray:
@@ -567,12 +568,7 @@ class VOMPCController:
         """
         s = self.settings
         N, dt = s.horizon, s.dt
-        n_obs = len(obstacles) if s.avoid_obstacles else 0
-        others = (
-            self._others(team.n_robots)
-            if s.avoid_robots and team is not None and team.n_robots > 1
-            else np.zeros(0, dtype=int)
-        )
+        n_obs, others = self._row_sources(obstacles, team)
         used = n_obs + others.size
         centres = np.empty((N, used, 2))
         radius = np.empty(used)
@@ -663,13 +659,8 @@ class VOMPCController:
         Xg = np.asarray(guess, dtype=float)
         s = self.settings
         N, dt = s.horizon, s.dt
-        n_obs = len(obstacles) if s.avoid_obstacles else 0
-        others = (
-            self._others(team.n_robots)
-            if s.avoid_robots and team is not None and team.n_robots > 1
-            else None
-        )
-        n_rob = 0 if others is None else others.size
+        n_obs, others = self._row_sources(obstacles, team)
+        n_rob = others.size
         used = n_obs + n_rob
         if not used:
             return None
@@ -718,6 +709,14 @@ class VOMPCController:
             "radius": radius,
             "sources": tuple(sources),
         }
+
+    def _row_sources(self, obstacles: Obstacles, team: TeamPlan | None):
+        """`(obstacles with rows, indices (k,) of the other robots with rows)`."""
+        s = self.settings
+        n_obs = len(obstacles) if s.avoid_obstacles else 0
+        if s.avoid_robots and team is not None and team.n_robots > 1:
+            return n_obs, self._others(team.n_robots)
+        return n_obs, _NO_ROBOTS
 
     def _others(self, n_robots: int) -> np.ndarray:
         if getattr(self, "_others_key", None) != n_robots:

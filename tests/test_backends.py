@@ -8,6 +8,7 @@ is Clarabel at 1e-11 on the sparse form, called through qpsolvers (not through a
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import warnings
@@ -305,43 +306,67 @@ def test_solver_gives_the_reference_first_input_on_recorded_qps(key, reference):
     assert worst <= atol, {k: f"{e:.1e}" for k, e in errors.items() if e > atol}
 
 
+def _direct_stages(name: str):
+    """The recorded stages, the hardest (most slack) first, and the failures `name` may report."""
+    hardest = [r for r in RECORDED if "most slack" in r[0]["reason"]]
+    rest = [r for r in RECORDED if "most slack" not in r[0]["reason"]]
+    return hardest + rest, SOLVERS[("direct", name)][1]
+
+
 @pytest.mark.parametrize("name", available_solvers("direct"))
 def test_direct_solution_satisfies_dynamics_and_reports_its_objective(name):
-    _meta, st, stage = next(r for r in RECORDED if "most slack" in r[0]["reason"])
-    unit = make_solver("direct", name, st)
-    sol = unit.solve(stage)
-    if not sol.found:
-        pytest.skip(f"{name} reported {sol.status} (allowed: see SOLVERS)")
-    X, U = sol.X, sol.U
-    assert np.array_equal(X[0], stage.x0)
-    pred = np.einsum("kij,kj->ki", stage.A, X[:-1]) + np.einsum("kij,kj->ki", stage.B, U)
-    assert np.allclose(X[1:], pred + stage.c, atol=1e-5)
-    qp = unit.last_qp
-    z = (
-        np.concatenate([X[1:].reshape(-1), U.reshape(-1), sol.s])
-        if qp.form == "sparse"
-        else np.concatenate([U.reshape(-1), sol.s])
-    )
-    assert sol.objective == pytest.approx(qp.objective(z), rel=1e-9)
-    assert np.all(sol.s >= -1e-9)
-    assert sol.solve_time >= 0
-    assert sol.assemble_time >= 0
+    """On the hardest recorded stage, or, for a solver allowed to fail there (`SOLVERS`),
+    on the first stages it solves: a failure beyond the allowed count fails the test."""
+    stages, allowed = _direct_stages(name)
+    failures = []
+    for _meta, st, stage in stages[: allowed + 1]:
+        unit = make_solver("direct", name, st)
+        sol = unit.solve(stage)
+        if not sol.found:
+            failures.append(sol.status)
+            continue
+        X, U = sol.X, sol.U
+        assert np.array_equal(X[0], stage.x0)
+        pred = np.einsum("kij,kj->ki", stage.A, X[:-1]) + np.einsum("kij,kj->ki", stage.B, U)
+        assert np.allclose(X[1:], pred + stage.c, atol=1e-5)
+        qp = unit.last_qp
+        z = (
+            np.concatenate([X[1:].reshape(-1), U.reshape(-1), sol.s])
+            if qp.form == "sparse"
+            else np.concatenate([U.reshape(-1), sol.s])
+        )
+        assert sol.objective == pytest.approx(qp.objective(z), rel=1e-9)
+        assert np.all(sol.s >= -1e-9)
+        assert sol.solve_time >= 0
+        assert sol.assemble_time >= 0
+        break
+    assert len(failures) <= allowed, failures
+    assert len(failures) < len(stages[: allowed + 1]), f"{name} solved none: {failures}"
 
 
 @pytest.mark.parametrize("name", available_solvers("direct"))
 def test_workspace_update_matches_a_fresh_set_up(name):
-    """Units keep their workspace between steps; the second QP must not see the first."""
+    """Units keep their workspace between steps; the second QP must not see the first.
+
+    Every consecutive pair of recorded paper_obstacles stages is solved warm (after the
+    first) and cold; pairs where either reports failure count against the solver's allowed
+    failures (`SOLVERS`), and at least one pair must be compared."""
     same = [r for r in RECORDED if r[0]["scenario"] == "paper_obstacles"]
-    (_, st, first), (_, _, second) = same[3], same[1]
-    warm = make_solver("direct", name, st)
-    cold = make_solver("direct", name, st)
-    warm.solve(first)
-    a = warm.solve(second)
-    b = cold.solve(second)
-    if not (a.found and b.found):
-        pytest.skip(f"{name} reported {a.status} / {b.status} (allowed: see SOLVERS)")
-    atol = SOLVERS[("direct", name)][0]
-    assert np.allclose(a.U[0], b.U[0], atol=atol)
+    atol, allowed, _why = SOLVERS[("direct", name)]
+    compared, failures = 0, []
+    for (_, st, first), (_, _, second) in [(same[3], same[1]), *itertools.pairwise(same)]:
+        warm = make_solver("direct", name, st)
+        cold = make_solver("direct", name, st)
+        warm.solve(first)
+        a = warm.solve(second)
+        b = cold.solve(second)
+        if not (a.found and b.found):
+            failures.append((a.status, b.status))
+            continue
+        assert np.allclose(a.U[0], b.U[0], atol=atol)
+        compared += 1
+    assert compared >= 1, failures
+    assert len(failures) <= allowed, failures
 
 
 # ------------------------------------------------------------ failures reported

@@ -353,36 +353,39 @@ def test_the_run_goes_on_through_failures_and_metrics_count_fallbacks(formation,
 
 # ----------------------------------------------------------------- golden runs
 
-GOLDEN_TOL = {
-    # Twice (or more) the spread recorded under 1e-9..1e-6 m perturbations of the initial
-    # state (see `sensitivity` in the golden files), so a change that keeps the behaviour
-    # passes; a change of the behaviour moves these by far more.
-    "paper_formation": {
-        "mean_tracking_error": 0.25,  # [m] spread 0 with DAQP soft rows (0.10 seen before)
-        "min_robot_clearance": 0.03,  # [m] spread 0 (0.014 seen before)
-        "min_robot_distance": 0.03,
-        "final_tracking_error": 1e-3,  # [m] spread 1e-13: every robot reaches its slot
-        "final_formation_error": 1e-3,
-        "max_abs_input": 1e-6,  # [N] saturates at the bound
-        "slack_total": 2.0,  # [m/s] spread 0 (0.74 seen before)
-        "slack_max": 0.01,
-        "steps_with_slack": 8,  # spread 0 (3 seen before)
-    },
-    "paper_obstacles": {
-        # The robots' order round the obstacles and each other flips under perturbations
-        # of 1e-9 m, so path-dependent numbers are only reproducible to their spread.
-        "mean_tracking_error": 1.0,  # [m] spread 0.17 (0.46 seen: robots take other ways round)
-        "min_obstacle_clearance": 0.25,  # [m] spread 0.113: which robot passes closest varies
-        "min_robot_clearance": 0.6,  # [m] spread 0.024 (0.27 seen: which robots pass close varies)
-        "min_robot_distance": 0.6,
-        "final_tracking_error": 1e-3,  # [m] spread 5e-8
-        "final_formation_error": 1e-3,
-        "max_abs_input": 1e-6,  # [N] saturates at the bound
-        "slack_total": 30.0,  # [m/s] spread 7.0
-        "slack_max": 1.6,  # spread 0.73
-        "steps_with_slack": 35,  # spread 11
-    },
-}
+GOLDEN_COMPARED = (
+    "mean_tracking_error",  # [m]
+    "min_obstacle_clearance",  # [m]
+    "min_robot_clearance",  # [m]
+    "min_robot_distance",  # [m]
+    "final_tracking_error",  # [m]
+    "final_formation_error",  # [m]
+    "max_abs_input",  # [N]
+    "slack_total",  # [m/s]
+    "slack_max",  # [m/s]
+    "steps_with_slack",
+)
+"""Path-dependent metrics compared with a tolerance derived from the recorded spread."""
+GOLDEN_MARGIN = 10.0
+"""Tolerance / spread: the spread is the largest change seen under 1e-9..1e-6 m
+perturbations of one robot's initial x (`sensitivity` in the golden files); ten times it
+lets rounding-sized changes pass, a change of behaviour moves these by far more."""
+GOLDEN_FLOOR = {"steps_with_slack": 1.0}
+"""The smallest tolerance of a metric (default `GOLDEN_FLOOR_DEFAULT`): a count moves by
+whole steps, a length by rounding in the solver (1e-9 m and below)."""
+GOLDEN_FLOOR_DEFAULT = 1e-6
+
+
+def golden_tolerances(name: str, keys=GOLDEN_COMPARED) -> dict[str, float]:
+    """`GOLDEN_MARGIN` x the recorded spread of each metric, at least its floor."""
+    spread = load_golden(name)["sensitivity"]["spread"]
+    return {
+        key: max(GOLDEN_MARGIN * spread[key], GOLDEN_FLOOR.get(key, GOLDEN_FLOOR_DEFAULT))
+        for key in keys
+        if key in spread
+    }
+
+
 GOLDEN_EXACT = (
     "controller",
     "scenario",
@@ -418,7 +421,9 @@ def series_windows(golden: dict):
 def test_golden_tolerances_cover_the_recorded_sensitivity(name):
     golden = load_golden(name)
     spread = golden["sensitivity"]["spread"]
-    for key, tol in GOLDEN_TOL[name].items():
+    tolerances = golden_tolerances(name)
+    assert set(tolerances) >= set(GOLDEN_COMPARED) - {"min_obstacle_clearance"}
+    for key, tol in tolerances.items():
         assert tol >= 2 * spread[key], (key, tol, spread[key])
     for key in GOLDEN_EXACT:
         assert spread.get(key, 0.0) == 0.0, key
@@ -435,7 +440,7 @@ def compare_with_golden(name: str, metrics, *, tolerances=None, series_tol=SERIE
     for key in GOLDEN_EXACT:
         if data[key] != golden[key]:
             problems.append(f"{key}: {data[key]} != golden {golden[key]}")
-    for key, tol in (tolerances or GOLDEN_TOL[name]).items():
+    for key, tol in (tolerances or golden_tolerances(name)).items():
         got, ref = np.asarray(data[key], dtype=float), np.asarray(golden[key], dtype=float)
         diff = float(np.max(np.abs(got - ref)))
         if not diff <= tol:
@@ -531,18 +536,17 @@ def test_vompc_resolves_symmetric_encounters_that_stall_orca(closed_loop, name):
 
 BACKENDS = [("qpsolvers", "piqp"), ("qpsolvers", "clarabel"), ("cvxpy", "clarabel")]
 BACKEND_TOL = {
-    key: GOLDEN_TOL["paper_obstacles"][key]
-    for key in (
-        "mean_tracking_error",
-        "min_obstacle_clearance",
-        "min_robot_clearance",
-        "final_tracking_error",
-        "max_abs_input",
-    )
+    "mean_tracking_error": 1e-5,  # [m] measured at most 5.4e-7 (qpsolvers/piqp)
+    "min_obstacle_clearance": 5e-5,  # [m] measured at most 4.0e-6 (qpsolvers/clarabel)
+    "min_robot_clearance": 1e-4,  # [m] measured at most 1.1e-5 (qpsolvers/piqp)
+    "final_tracking_error": 1e-6,  # [m] measured at most 3.7e-8 (qpsolvers/clarabel)
+    "max_abs_input": 1e-6,  # [N] measured at most 2.0e-10: saturates at the bound
 }
 """Another solver's answers differ by its tolerance (1e-6..1e-4 N in the first input,
-tests/test_backends.py): a perturbation of the size the golden sensitivity runs applied,
-so the same tolerances hold. Collisions and fallbacks must be equal."""
+tests/test_backends.py), more than the golden perturbations move the robots. The largest
+differences from the default run measured on paper_obstacles for the three `BACKENDS`
+are in the comments; each tolerance is about ten times that (`GOLDEN_MARGIN`). Collisions
+and fallbacks must be equal."""
 BACKEND_SERIES_TOL = 1e-3
 """[m] in the early and late windows: input differences up to 1e-4 N move the robots by
 far less than a millimetre in the first 4 s; every robot is back on its slot at the end."""

@@ -662,7 +662,7 @@ def test_params_are_replaceable_and_revalidated():
     model = ASRModel(p)
     np.testing.assert_array_equal(model.input_bound, [3.0, 3.0, 1.0])
     assert model.m11 == pytest.approx(20.0 + p.added_mass_surge)
-    with pytest.raises(ValueError, match="quadratic_damping_surge must be non-negative"):
+    with pytest.raises(ValueError, match="quadratic_damping_surge: must be non-negative"):
         dataclasses.replace(ASRParams(), quadratic_damping_surge=-1.0)
     with pytest.raises(ValueError, match="linear_damping_yaw and quadratic_damping_yaw"):
         dataclasses.replace(ASRParams(), linear_damping_yaw=0.0, quadratic_damping_yaw=0.0)
@@ -686,35 +686,35 @@ def test_nan_state_is_rejected_with_its_name(model):
     x = np.zeros(model.nx)
     x[1] = np.nan
     u = np.zeros(model.nu)
-    with pytest.raises(ValueError, match="x must be finite"):
+    with pytest.raises(ValueError, match="x: must be finite"):
         model.step(x, u, 0.5)
-    with pytest.raises(ValueError, match="x must be finite"):
+    with pytest.raises(ValueError, match="x: must be finite"):
         model.linearize(x, u, 0.5)
-    with pytest.raises(ValueError, match="x0 must be finite"):
+    with pytest.raises(ValueError, match="x0: must be finite"):
         model.rollout(x, u[None], 0.5)
-    with pytest.raises(ValueError, match="u must be finite"):
+    with pytest.raises(ValueError, match="u: must be finite"):
         model.step(np.zeros(model.nx), np.full(model.nu, np.inf), 0.5)
 
 
 def test_wrong_shapes_and_bad_arguments_are_rejected(model):
     x, u = np.zeros(model.nx), np.zeros(model.nu)
-    with pytest.raises(ValueError, match=r"x must have shape \(\.\.\., "):
+    with pytest.raises(ValueError, match=r"x: must have shape \(\.\.\., "):
         model.step(np.zeros(model.nx + 1), u, 0.5)
-    with pytest.raises(ValueError, match=r"u must have shape"):
+    with pytest.raises(ValueError, match=r"u: must have shape"):
         model.step(x, np.zeros(model.nu + 1), 0.5)
-    with pytest.raises(ValueError, match="dt must be positive"):
+    with pytest.raises(ValueError, match="dt: must be positive"):
         model.step(x, u, -0.1)
-    with pytest.raises(ValueError, match="substeps must be a positive integer"):
+    with pytest.raises(ValueError, match="substeps: must be at least 1, got 0"):
         model.step(x, u, 0.5, substeps=0)
     with pytest.raises(ValueError, match="xs and us must have shapes"):
         model.linearize_trajectory(np.zeros((3, model.nx)), np.zeros((4, model.nu)), 0.5)
-    with pytest.raises(ValueError, match="us must have shape"):
+    with pytest.raises(ValueError, match="us: must have shape"):
         model.rollout(x, u, 0.5)
-    with pytest.raises(ValueError, match="x must be an array of numbers"):
+    with pytest.raises(ValueError, match="x: must be an array of numbers"):
         model.validate_state("fast")
-    with pytest.raises(ValueError, match="time_constant must be positive"):
+    with pytest.raises(ValueError, match="time_constant: must be positive"):
         model.brake_input(x, time_constant=0.0)
-    with pytest.raises(ValueError, match="velocity must have shape"):
+    with pytest.raises(ValueError, match="velocity: must have shape"):
         model.make_state((0.0, 0.0), (1.0, 2.0, 3.0))
 
 
@@ -735,34 +735,36 @@ def test_divergent_integration_raises_instead_of_returning_inf():
 
 
 def test_negative_mass_is_rejected_everywhere():
-    with pytest.raises(ValueError, match="mass must be positive"):
+    with pytest.raises(ValueError, match="mass: must be positive"):
         ASRParams(mass=-1.0)
-    with pytest.raises(ValueError, match="mass must be positive"):
+    with pytest.raises(ValueError, match="mass: must be positive"):
         make_model("asr", mass=-1.0)
-    with pytest.raises(ValueError, match="mass must be positive"):
+    with pytest.raises(ValueError, match="mass: must be positive"):
         DoubleIntegrator(mass=-1.0)
-    with pytest.raises(ValueError, match="yaw_inertia must be positive"):
+    with pytest.raises(ValueError, match="yaw_inertia: must be positive"):
         make_model("asr", yaw_inertia=0.0)
-    with pytest.raises(ValueError, match="mass must be a number"):
+    with pytest.raises(ValueError, match="mass: must be a number"):
         make_model("double_integrator", mass="heavy")
-    with pytest.raises(ValueError, match="mass must be finite"):
+    with pytest.raises(ValueError, match="mass: must be finite"):
         make_model("asr", mass=float("nan"))
 
 
 def test_unknown_model_or_parameter_is_rejected_with_the_known_names():
     with pytest.raises(
-        ValueError, match="unknown model 'auv'; known models: asr, double_integrator"
+        ValueError, match="model: must be one of asr, double_integrator, got string 'auv'"
     ):
         make_model("auv")
-    with pytest.raises(ValueError, match="unknown model 'ASR'"):
+    with pytest.raises(ValueError, match="got string 'ASR'"):
         make_model("ASR")
     with pytest.raises(ValueError, match=r"unknown parameter 'masss' for model 'asr'.*mass"):
         make_model("asr", masss=1.0)
     with pytest.raises(ValueError, match="unknown parameter 'yaw_inertia'"):
         make_model("double_integrator", yaw_inertia=1.0)
-    with pytest.raises(ValueError, match=r"input_bound must have 3 entries"):
+    with pytest.raises(
+        ValueError, match=r"input_bound: must be an array of 3 numbers, got 2 items"
+    ):
         make_model("asr", input_bound=[1.0, 2.0])
-    with pytest.raises(ValueError, match=r"input_bound\[1\] must be positive"):
+    with pytest.raises(ValueError, match=r"input_bound\[1\]: must be positive"):
         make_model("double_integrator", input_bound=[1.0, -2.0])
-    with pytest.raises(ValueError, match="max_speed must be given"):
+    with pytest.raises(ValueError, match="max_speed: must be given"):
         make_model("double_integrator", max_speed=None)

@@ -80,6 +80,7 @@ from __future__ import annotations
 
 from typing import Any
 
+from vompc_edu import checks
 from vompc_edu.models.asr import WATER_DENSITY, ASRModel, ASRParams
 from vompc_edu.models.base import RobotModel
 from vompc_edu.models.double_integrator import DoubleIntegrator
@@ -118,6 +119,5 @@ def make_model(name: str, **params: Any) -> RobotModel:
         For an unknown model name (the message lists the known ones) or an unknown or
         invalid parameter (the message names it).
     """
-    if not isinstance(name, str) or name not in MODELS:
-        raise ValueError(f"unknown model {name!r}; known models: {', '.join(MODELS)}")
+    checks.choice(name, "model", list(MODELS))
     return MODELS[name].from_params(**params)

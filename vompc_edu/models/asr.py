@@ -9,15 +9,16 @@ from typing import Any, ClassVar
 import numpy as np
 from numpy.typing import ArrayLike
 
+from vompc_edu import checks
+from vompc_edu.checks import InputError
 from vompc_edu.models.base import (
     FloatArray,
     RobotModel,
-    _as_float_array,
-    _check_bound,
-    _check_number,
-    _check_substeps,
-    _check_world_quantities,
-    _reject_unknown,
+    check_batch,
+    check_input_bound,
+    check_params,
+    check_substeps,
+    check_world_quantities,
 )
 from vompc_edu.models.kernels import (
     Kernels,
@@ -137,19 +138,22 @@ class ASRParams:
     def __post_init__(self) -> None:
         for fld in fields(self):
             if fld.name == "input_bound":
-                object.__setattr__(self, "input_bound", _check_bound(self.input_bound, 3))
+                object.__setattr__(self, "input_bound", check_input_bound(self.input_bound, 3))
                 continue
-            minimum = "positive" if fld.name in self._POSITIVE else "non-negative"
-            value = _check_number(fld.name, getattr(self, fld.name), minimum=minimum)
+            positive = fld.name in self._POSITIVE
+            value = checks.number(
+                getattr(self, fld.name), fld.name, positive=positive, nonnegative=not positive
+            )
             object.__setattr__(self, fld.name, value)
         for axis in ("surge", "sway", "yaw"):
             lin = getattr(self, f"linear_damping_{axis}")
             quad = getattr(self, f"quadratic_damping_{axis}")
             if lin == 0.0 and quad == 0.0:
-                raise ValueError(
+                raise InputError(
+                    None,
                     f"linear_damping_{axis} and quadratic_damping_{axis} are both zero: the "
                     "ASR needs some damping on every axis for a finite top speed "
-                    "(use the double integrator for undamped dynamics)"
+                    "(use the double integrator for undamped dynamics)",
                 )
 
     @classmethod
@@ -203,14 +207,15 @@ class ASRParams:
             "top_yaw_rate": top_yaw_rate,
         }
         for key, value in values.items():
-            _check_number(key, value, minimum="positive")
-        _check_number("linear_damping", linear_damping, minimum="non-negative")
-        _check_number("linear_yaw_damping", linear_yaw_damping, minimum="non-negative")
-        bound = _check_bound(input_bound, 3)
+            checks.number(value, key, positive=True)
+        checks.number(linear_damping, "linear_damping", nonnegative=True)
+        checks.number(linear_yaw_damping, "linear_yaw_damping", nonnegative=True)
+        bound = check_input_bound(input_bound, 3)
         if linear_yaw_damping * top_yaw_rate >= bound[2]:
-            raise ValueError(
-                f"top_yaw_rate={top_yaw_rate!r} is out of reach: the linear yaw damping "
-                f"{linear_yaw_damping!r} alone needs more than the yaw bound {bound[2]!r}"
+            raise InputError(
+                "top_yaw_rate",
+                f"{top_yaw_rate!r} is out of reach: the linear yaw damping "
+                f"{linear_yaw_damping!r} alone needs more than the yaw bound {bound[2]!r}",
             )
         coeffs = _sphere_coefficients(
             diameter,
@@ -256,9 +261,9 @@ class ASRModel(RobotModel):
         if params is None:
             params = ASRParams()
         if not isinstance(params, ASRParams):
-            raise ValueError(f"params must be ASRParams, got {type(params).__name__}")
+            raise InputError("params", f"must be ASRParams, got {checks.describe(params)}")
         self.params = params
-        self.substeps = _check_substeps(substeps)
+        self.substeps = check_substeps(substeps)
         bound = np.array(params.input_bound, dtype=np.float64)
         bound.setflags(write=False)
         self.input_bound = bound
@@ -278,7 +283,7 @@ class ASRModel(RobotModel):
         """Build from flat keyword arguments: `ASRParams` fields and `substeps`."""
         known = [f.name for f in fields(ASRParams)]
         substeps = params.pop("substeps", 4)
-        _reject_unknown(params, [*known, "substeps"], cls.name)
+        check_params(params, [*known, "substeps"], cls.name)
         return cls(ASRParams(**params), substeps=substeps)
 
     def params_dict(self) -> dict[str, Any]:
@@ -296,7 +301,7 @@ class ASRModel(RobotModel):
         Fossen's skew-symmetric parametrisation for a body with the centre of gravity
         at the origin, $C_{RB}$ with $m$ and $C_A$ with the added masses.
         """
-        nu = _as_float_array(nu, "nu")
+        nu = check_batch(nu, "nu", 3)
         u, v = nu[..., 0], nu[..., 1]
         out = np.zeros((*nu.shape[:-1], 3, 3))
         out[..., 0, 2] = -self.m22 * v
@@ -311,7 +316,7 @@ class ASRModel(RobotModel):
         $D(\nu) = D_{lin} + D_{quad}\,\mathrm{diag}(|\nu_h|, |\nu_h|, |r|)$ with
         $|\nu_h| = \sqrt{u^2 + v^2}$.
         """
-        nu = _as_float_array(nu, "nu")
+        nu = check_batch(nu, "nu", 3)
         speed = np.hypot(nu[..., 0], nu[..., 1])
         d = self._lin + self._quad * np.stack((speed, speed, np.abs(nu[..., 2])), axis=-1)
         out = np.zeros((*nu.shape[:-1], 3, 3))
@@ -336,7 +341,7 @@ class ASRModel(RobotModel):
 
         The body velocity is $(u, v) = R(\psi)^T$ `velocity`.
         """
-        pos, vel, psi = _check_world_quantities(position, velocity, heading)
+        pos, vel, psi = check_world_quantities(position, velocity, heading)
         c, s = np.cos(psi), np.sin(psi)
         u = c * vel[..., 0] + s * vel[..., 1]
         v = -s * vel[..., 0] + c * vel[..., 1]
@@ -347,7 +352,9 @@ class ASRModel(RobotModel):
         out[..., 4] = v
         return out
 
-    def brake_input(self, x: ArrayLike, time_constant: float = 0.5) -> FloatArray:
+    def brake_input(
+        self, x: ArrayLike, time_constant: float = 0.5, *, check: bool = True
+    ) -> FloatArray:
         r"""Braking input $\tau = -\mathrm{clip}(M \nu / T, -\mathrm{bound}, \mathrm{bound})$.
 
         It opposes each body velocity component and the yaw rate, so
@@ -355,8 +362,8 @@ class ASRModel(RobotModel):
         ($\dot T = \nu^T \tau - \nu^T D \nu$). Far from rest it saturates (full braking);
         within $T$ [s] of stopping it is proportional, so it does not chatter.
         """
-        xa = self.validate_state(x)
-        t = _check_number("time_constant", time_constant, minimum="positive")
+        xa = self.validate_state(x) if check else np.asarray(x, dtype=np.float64)
+        t = checks.number(time_constant, "time_constant", positive=True)
         return -np.clip(self._mdiag * xa[..., 3:] / t, -self.input_bound, self.input_bound)
 
     def max_speed(self) -> float:

@@ -10,71 +10,65 @@ from typing import Any, ClassVar
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from vompc_edu import checks
+from vompc_edu.checks import InputError
 from vompc_edu.models.kernels import NO_MATRICES, Kernels, all_finite
 
-__all__ = ["FloatArray", "RobotModel"]
+__all__ = [
+    "FloatArray",
+    "RobotModel",
+    "check_batch",
+    "check_dt",
+    "check_input_bound",
+    "check_params",
+    "check_substeps",
+    "check_world_quantities",
+]
 
 FloatArray = NDArray[np.float64]
 
 
 # --------------------------------------------------------------------------------------
-# argument checks
+# argument checks (the messages come from `vompc_edu.checks`)
 # --------------------------------------------------------------------------------------
-def _as_float_array(value: ArrayLike, name: str) -> FloatArray:
+def check_batch(value: ArrayLike, field: str, size: int, names: tuple[str, ...] = ()) -> FloatArray:
+    """`value` as a float array `(..., size)` of finite numbers (states, inputs, vectors).
+
+    The finiteness test is compiled: `np.isfinite(arr).all()` costs microseconds on the few
+    numbers of a state. Only a failure goes through `checks.array` for its message.
+    """
     try:
         arr = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name} must be an array of numbers, got {value!r}") from exc
-    return arr
-
-
-def _check_finite_array(arr: FloatArray, name: str) -> None:
-    # compiled: `np.isfinite(arr).all()` costs microseconds on the few numbers of a state
+    except (TypeError, ValueError, OverflowError):
+        checks.array(value, field, (None,), None)  # raises: not an array of numbers
+        raise
+    if arr.ndim == 0 or arr.shape[-1] != size:
+        parts = f" with components ({', '.join(names)})" if names else ""
+        raise InputError(field, f"must have shape (..., {size}){parts}, got shape {arr.shape}")
     flat = arr.reshape(-1)
     if not flat.flags.writeable:
         flat = flat.copy()  # one compiled specialisation (writeable) only
     if not all_finite(flat):
-        raise ValueError(f"{name} must be finite, got non-finite entries in {arr!r}")
+        checks.array(arr, field, arr.shape, None)  # raises: must be finite
+    return arr
 
 
-def _check_number(name: str, value: Any, *, minimum: str = "any") -> float:
-    """Return `value` as float after checking it is a finite real number.
-
-    `minimum` is `"positive"`, `"non-negative"` or `"any"`.
-    """
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise ValueError(f"{name} must be a number, got {value!r}")
-    val = float(value)
-    if not math.isfinite(val):
-        raise ValueError(f"{name} must be finite, got {value!r}")
-    if minimum == "positive" and val <= 0.0:
-        raise ValueError(f"{name} must be positive, got {value!r}")
-    if minimum == "non-negative" and val < 0.0:
-        raise ValueError(f"{name} must be non-negative, got {value!r}")
-    return val
+def check_input_bound(value: Any, size: int, field: str = "input_bound") -> tuple[float, ...]:
+    """Input bound [N or N m]: one positive number for every input, or `size` of them."""
+    if not isinstance(value, (list, tuple, np.ndarray)):
+        return (checks.number(value, field, positive=True),) * size
+    items = checks.vector(value, field, size=size)
+    return tuple(checks.number(v, f"{field}[{i}]", positive=True) for i, v in enumerate(items))
 
 
-def _check_dt(dt: Any) -> float:
-    return _check_number("dt", dt, minimum="positive")
+def check_substeps(substeps: Any) -> int:
+    """RK4 sub-steps per period: an integer of at least 1."""
+    return checks.integer(substeps, "substeps", minimum=1)
 
 
-def _check_bound(value: Any, size: int, name: str = "input_bound") -> tuple[float, ...]:
-    """Input bound: a positive finite scalar (same for every input) or `size` of them."""
-    if isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool):
-        return (_check_number(name, value, minimum="positive"),) * size
-    try:
-        items = list(value)
-    except TypeError as exc:
-        raise ValueError(f"{name} must be a number or {size} numbers, got {value!r}") from exc
-    if len(items) != size:
-        raise ValueError(f"{name} must have {size} entries, got {len(items)}: {value!r}")
-    return tuple(_check_number(f"{name}[{i}]", v, minimum="positive") for i, v in enumerate(items))
-
-
-def _check_substeps(substeps: Any) -> int:
-    if isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer)) or substeps < 1:
-        raise ValueError(f"substeps must be a positive integer, got {substeps!r}")
-    return int(substeps)
+def check_dt(dt: Any) -> float:
+    """A period [s]: positive, within `BOUNDS["duration"]`."""
+    return checks.number(dt, "dt", "duration", positive=True)
 
 
 def _diverged(dt: float, n: int) -> ValueError:
@@ -209,7 +203,9 @@ class RobotModel(ABC):
         """Build a state `(..., nx)` from world position [m], velocity [m/s], heading [rad]."""
 
     @abstractmethod
-    def brake_input(self, x: ArrayLike, time_constant: float = 0.5) -> FloatArray:
+    def brake_input(
+        self, x: ArrayLike, time_constant: float = 0.5, *, check: bool = True
+    ) -> FloatArray:
         """Return an input that decelerates the robot, within the input bounds."""
 
     @abstractmethod
@@ -227,8 +223,8 @@ class RobotModel(ABC):
         the imaginary axis; beyond that it diverges or, worse, settles on a wrong steady
         state. The default margin of 2 leaves room for the linearisation's own errors.
         """
-        dt = _check_dt(dt)
-        margin = _check_number("margin", margin, minimum="positive")
+        dt = check_dt(dt)
+        margin = checks.number(margin, "margin", positive=True)
         return max(1, math.ceil(dt * self.fastest_rate() / margin - 1e-12))
 
     @abstractmethod
@@ -241,35 +237,19 @@ class RobotModel(ABC):
 
     # ------------------------------------------------------------------- validation
     def validate_state(self, x: ArrayLike, name: str = "x") -> FloatArray:
-        """Return `x` as a float array of shape `(..., nx)`; raise `ValueError` if not.
+        """Return `x` as a float array of shape `(..., nx)` of finite numbers.
 
         Raises
         ------
-        ValueError
-            If the last axis is not `nx` long or any entry is not finite; the message
-            names `name`.
+        vompc_edu.checks.InputError
+            If the last axis is not `nx` long or any entry is not finite; the error's
+            field is `name`.
         """
-        arr = _as_float_array(x, name)
-        if arr.ndim == 0 or arr.shape[-1] != self.nx:
-            names = ", ".join(self.state_names)
-            raise ValueError(
-                f"{name} must have shape (..., {self.nx}) with components ({names}), "
-                f"got shape {arr.shape}"
-            )
-        _check_finite_array(arr, name)
-        return arr
+        return check_batch(x, name, self.nx, self.state_names)
 
     def validate_input(self, u: ArrayLike, name: str = "u") -> FloatArray:
-        """Return `u` as a float array of shape `(..., nu)`; raise `ValueError` if not."""
-        arr = _as_float_array(u, name)
-        if arr.ndim == 0 or arr.shape[-1] != self.nu:
-            names = ", ".join(self.input_names)
-            raise ValueError(
-                f"{name} must have shape (..., {self.nu}) with components ({names}), "
-                f"got shape {arr.shape}"
-            )
-        _check_finite_array(arr, name)
-        return arr
+        """Return `u` as a float array of shape `(..., nu)` of finite numbers."""
+        return check_batch(u, name, self.nu, self.input_names)
 
     def clip_input(self, u: ArrayLike) -> FloatArray:
         """Clip `u` component-wise into `[-input_bound, input_bound]`."""
@@ -277,7 +257,7 @@ class RobotModel(ABC):
         return np.clip(arr, -self.input_bound, self.input_bound)
 
     def _resolve_substeps(self, substeps: int | None) -> int:
-        return self.substeps if substeps is None else _check_substeps(substeps)
+        return self.substeps if substeps is None else check_substeps(substeps)
 
     # ------------------------------------------------------------------- kernel calls
     def _pair(self, x: ArrayLike, u: ArrayLike, check: bool) -> tuple[FloatArray, FloatArray]:
@@ -299,7 +279,7 @@ class RobotModel(ABC):
     ) -> tuple[FloatArray, FloatArray, float, int]:
         xa, ua = self._pair(x, u, check)
         if check:
-            return xa, ua, _check_dt(dt), self._resolve_substeps(substeps)
+            return xa, ua, check_dt(dt), self._resolve_substeps(substeps)
         return xa, ua, float(dt), int(self.substeps if substeps is None else substeps)
 
     def _step_jacobians_flat(
@@ -429,9 +409,10 @@ class RobotModel(ABC):
             xa = self.validate_state(xs, "xs")
             ua = self.validate_input(us, "us")
             if xa.ndim != 2 or ua.ndim != 2 or xa.shape[0] != ua.shape[0]:
-                raise ValueError(
+                raise InputError(
+                    None,
                     f"xs and us must have shapes (N, {self.nx}) and (N, {self.nu}), "
-                    f"got {xa.shape} and {ua.shape}"
+                    f"got {xa.shape} and {ua.shape}",
                 )
             return self.linearize(xa, ua, dt, substeps, check=True)
         return self.linearize(xs, us, dt, substeps, check=False)
@@ -470,8 +451,8 @@ class RobotModel(ABC):
             xa = self.validate_state(x0, "x0")
             ua = self.validate_input(us, "us")
             if ua.ndim < 2:
-                raise ValueError(f"us must have shape (N, ..., {self.nu}), got {ua.shape}")
-            dt = _check_dt(dt)
+                raise InputError("us", f"must have shape (N, ..., {self.nu}), got {ua.shape}")
+            dt = check_dt(dt)
             n = self._resolve_substeps(substeps)
         else:
             xa = np.asarray(x0, dtype=np.float64)
@@ -500,30 +481,31 @@ class RobotModel(ABC):
 # --------------------------------------------------------------------------------------
 # world-quantity checks and parameter names
 # --------------------------------------------------------------------------------------
-def _check_world_quantities(
+def check_world_quantities(
     position: ArrayLike, velocity: ArrayLike, heading: ArrayLike
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
-    pos = _as_float_array(position, "position")
-    vel = _as_float_array(velocity, "velocity")
-    psi = _as_float_array(heading, "heading")
-    for arr, name in ((pos, "position"), (vel, "velocity")):
-        if arr.ndim == 0 or arr.shape[-1] != 2:
-            raise ValueError(f"{name} must have shape (..., 2), got shape {arr.shape}")
-        _check_finite_array(arr, name)
-    _check_finite_array(psi, "heading")
+    """World position `(..., 2)` [m], velocity `(..., 2)` [m/s] and heading `(...)` [rad]."""
+    pos = check_batch(position, "position", 2)
+    vel = check_batch(velocity, "velocity", 2)
+    psi = checks.array(heading, "heading", np.shape(heading), None)
     try:
         np.broadcast_shapes(pos.shape[:-1], vel.shape[:-1], psi.shape)
-    except ValueError as exc:
-        raise ValueError(
-            f"position {pos.shape}, velocity {vel.shape} and heading {psi.shape} do not broadcast"
-        ) from exc
+    except ValueError:
+        raise InputError(
+            None,
+            f"position {pos.shape}, velocity {vel.shape} and heading {psi.shape} do not broadcast",
+        ) from None
     return pos, vel, psi
 
 
-def _reject_unknown(params: Mapping[str, Any], known: list[str], model: str) -> None:
+def check_params(params: Mapping[str, Any], known: list[str], model: str) -> None:
+    """Raise naming the first of `params` that is not one of the `known` parameters."""
     unknown = sorted(set(params) - set(known))
     if unknown:
-        raise ValueError(
-            f"unknown parameter {unknown[0]!r} for model {model!r}; "
-            f"known parameters: {', '.join(known)}"
+        hint = checks.closest(unknown[0], known)
+        more = f" (did you mean {hint!r}?)" if hint else ""
+        raise InputError(
+            None,
+            f"unknown parameter {unknown[0]!r} for model {model!r}{more}; "
+            f"known parameters: {', '.join(known)}",
         )

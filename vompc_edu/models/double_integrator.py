@@ -8,14 +8,15 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
+from vompc_edu import checks
+from vompc_edu.checks import InputError
 from vompc_edu.models.base import (
     FloatArray,
     RobotModel,
-    _check_bound,
-    _check_number,
-    _check_substeps,
-    _check_world_quantities,
-    _reject_unknown,
+    check_input_bound,
+    check_params,
+    check_substeps,
+    check_world_quantities,
 )
 from vompc_edu.models.kernels import (
     Kernels,
@@ -72,29 +73,27 @@ class DoubleIntegrator(RobotModel):
         linear_damping: float = 0.0,
         substeps: int = 1,
     ) -> None:
-        self.mass = _check_number("mass", mass, minimum="positive")
-        self.linear_damping = _check_number(
-            "linear_damping", linear_damping, minimum="non-negative"
-        )
+        self.mass = checks.number(mass, "mass", positive=True)
+        self.linear_damping = checks.number(linear_damping, "linear_damping", nonnegative=True)
         if max_speed is None:
             if self.linear_damping == 0.0:
-                raise ValueError(
-                    "max_speed must be given (positive) when linear_damping is zero, got None"
+                raise InputError(
+                    "max_speed", "must be given (positive) when linear_damping is zero, got None"
                 )
             self._speed_cap = None
         else:
-            self._speed_cap = _check_number("max_speed", max_speed, minimum="positive")
-        bound = np.array(_check_bound(input_bound, 2), dtype=np.float64)
+            self._speed_cap = checks.number(max_speed, "max_speed", positive=True)
+        bound = np.array(check_input_bound(input_bound, 2), dtype=np.float64)
         bound.setflags(write=False)
         self.input_bound = bound
-        self.substeps = _check_substeps(substeps)
+        self.substeps = check_substeps(substeps)
         self._kernel_params = np.array([self.mass, self.linear_damping])
 
     @classmethod
     def from_params(cls, **params: Any) -> DoubleIntegrator:
         """Build from keyword arguments (the constructor's)."""
         known = ["mass", "input_bound", "max_speed", "linear_damping", "substeps"]
-        _reject_unknown(params, known, cls.name)
+        check_params(params, known, cls.name)
         return cls(**params)
 
     def params_dict(self) -> dict[str, Any]:
@@ -120,17 +119,19 @@ class DoubleIntegrator(RobotModel):
         self, position: ArrayLike, velocity: ArrayLike = (0.0, 0.0), heading: ArrayLike = 0.0
     ) -> FloatArray:
         """State $(p_x, p_y, v_x, v_y)$; `heading` is checked and ignored."""
-        pos, vel, _ = _check_world_quantities(position, velocity, heading)
+        pos, vel, _ = check_world_quantities(position, velocity, heading)
         pos, vel = np.broadcast_arrays(pos, vel)
         return np.concatenate((pos, vel), axis=-1)
 
-    def brake_input(self, x: ArrayLike, time_constant: float = 0.5) -> FloatArray:
+    def brake_input(
+        self, x: ArrayLike, time_constant: float = 0.5, *, check: bool = True
+    ) -> FloatArray:
         r"""Braking force $F = -\mathrm{clip}(m v / T, -\mathrm{bound}, \mathrm{bound})$.
 
         It opposes the velocity, so $v \cdot F \le 0$.
         """
-        xa = self.validate_state(x)
-        t = _check_number("time_constant", time_constant, minimum="positive")
+        xa = self.validate_state(x) if check else np.asarray(x, dtype=np.float64)
+        t = checks.number(time_constant, "time_constant", positive=True)
         return -np.clip(self.mass * xa[..., 2:] / t, -self.input_bound, self.input_bound)
 
     def max_speed(self) -> float:

@@ -143,6 +143,7 @@ BOUNDS: Mapping[str, Bound] = {
     "horizon": Bound(1, 1000, "steps"),
     "iterations": Bound(1, 1000),
     "slots": Bound(0, 10_000, "rows"),
+    "responsibility": Bound(MIN_SCALE, 1.0),
     # counts in files and studies
     "robots": Bound(1, 1000),
     "obstacles": Bound(0, 10_000),

@@ -45,6 +45,9 @@ from typing import NamedTuple, TypeVar
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from vompc_edu import checks
+from vompc_edu.checks import MAX_MAGNITUDE, MIN_SCALE, InputError
+
 __all__ = [
     "CASE_CUTOFF",
     "CASE_LEFT_LEG",
@@ -81,13 +84,9 @@ CASE_OVERLAP = 3
 #: Names of the case codes, indexed by code.
 CASE_NAMES: tuple[str, ...] = ("cutoff", "left_leg", "right_leg", "overlap")
 
-#: Largest accepted magnitude of any position [m] or velocity [m/s] coordinate, and of
-#: ``radius`` [m], ``tau`` and ``dt`` [s]. Bounding the inputs keeps every squared
-#: term of the computation far from overflow.
-MAX_MAGNITUDE = 1e12
-#: Smallest accepted ``radius`` [m], ``tau`` and ``dt`` [s]; keeps ``R**2``,
-#: ``1 / tau`` and ``1 / dt`` far from underflow and overflow.
-MIN_SCALE = 1e-12
+# The accepted ranges are the package's (`vompc_edu.checks.BOUNDS`): every coordinate within
+# ``MAX_MAGNITUDE``, ``radius``, ``tau`` and ``dt`` in ``[MIN_SCALE, MAX_MAGNITUDE]``, which
+# keeps every squared term far from overflow and ``1 / tau``, ``1 / dt`` finite.
 
 # Below this squared length [m^2/s^2] the direction of ``w`` is numerically meaningless
 # and a deterministic fallback direction is used instead (see ``escape_vector``).
@@ -101,110 +100,61 @@ _I8_OVERLAP = np.int8(CASE_OVERLAP)
 
 
 # --------------------------------------------------------------------------------------
-# Input checking helpers
+# Input checks, at the public entry points only (messages from `vompc_edu.checks`)
 # --------------------------------------------------------------------------------------
 
 
-def _as_vec(name: str, value: ArrayLike, *, batched: bool) -> FloatArray:
-    """Return ``value`` as a float64 array with last axis 2, or raise naming it."""
+def _vectors(value: ArrayLike, name: str, bound: str | None = "magnitude") -> FloatArray:
+    """``value`` as a finite float array ``(..., 2)`` within ``BOUNDS[bound]``."""
     try:
-        arr = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name} must be a numeric array, got {value!r}") from exc
-    if batched:
-        if arr.ndim < 1 or arr.shape[-1] != 2:
-            raise ValueError(f"{name} must have shape (..., 2), got {arr.shape}")
-    elif arr.shape != (2,):
-        raise ValueError(f"{name} must have shape (2,), got {arr.shape}")
-    return arr
+        ndim = np.ndim(value)
+    except ValueError:  # a ragged nested list: checks.array names the problem
+        ndim = 1
+    return checks.array(value, name, (None,) * (max(ndim, 1) - 1) + (2,), bound)
 
 
-def _check_finite_bounded(name: str, arr: FloatArray) -> None:
-    """Raise unless every entry is finite with magnitude at most ``MAX_MAGNITUDE``."""
-    if not bool(np.all(np.abs(arr) <= MAX_MAGNITUDE)):
-        if not bool(np.all(np.isfinite(arr))):
-            raise ValueError(f"{name} must be finite, got {arr}")
-        raise ValueError(f"{name} must have magnitude at most {MAX_MAGNITUDE:g}, got {arr}")
+def _positive(value: float, name: str) -> float:
+    """A length [m] or time [s] in ``[MIN_SCALE, MAX_MAGNITUDE]``."""
+    return checks.number(value, name, "scale", positive=True)
 
 
-def _check_positive_scalar(name: str, value: float) -> float:
-    """Return ``value`` as a float in ``[MIN_SCALE, MAX_MAGNITUDE]`` or raise naming it."""
-    if isinstance(value, str | bytes):  # float() would parse a string
-        raise ValueError(f"{name} must be a positive scalar, got {value!r}")
+def _scalars(value: ArrayLike, name: str, bound: str) -> FloatArray | float:
+    """A number (returned as a float) or an array of them, each within ``BOUNDS[bound]``."""
+    if isinstance(value, np.ndarray) and value.ndim == 0:
+        value = value[()]
+    if not isinstance(value, list | tuple | np.ndarray):
+        return checks.number(value, name, bound, positive=checks.BOUNDS[bound].low > 0)
+    return checks.array(value, name, np.shape(value), bound)
+
+
+def _tie(tie: ArrayLike) -> FloatArray | float:
+    out = _scalars(tie, "tie", "magnitude")
+    if not np.all(np.abs(out) == 1.0):
+        raise InputError("tie", f"must be +1 or -1, got {checks.describe(tie)}")
+    return out
+
+
+def _check_broadcast(**shapes: tuple[int, ...]) -> None:
+    """Raise naming the arguments when their leading shapes do not broadcast together."""
     try:
-        x = float(value)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name} must be a positive scalar, got {value!r}") from exc
-    if not math.isfinite(x):
-        raise ValueError(f"{name} must be finite, got {x}")
-    if x <= 0.0:
-        raise ValueError(f"{name} must be positive, got {x}")
-    if not MIN_SCALE <= x <= MAX_MAGNITUDE:
-        raise ValueError(f"{name} must lie in [{MIN_SCALE:g}, {MAX_MAGNITUDE:g}], got {x}")
-    return x
+        np.broadcast_shapes(*shapes.values())
+    except ValueError:
+        shown = ", ".join(f"{name} {shape}" for name, shape in shapes.items())
+        raise InputError(None, f"leading shapes must broadcast together, got {shown}") from None
 
 
-def _as_numbers(name: str, value: ArrayLike) -> FloatArray:
-    if isinstance(value, str | bytes):
-        raise ValueError(f"{name} must be a number or an array of numbers, got {value!r}")
-    try:
-        return np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name} must be a number or an array of numbers, got {value!r}") from exc
-
-
-def _check_radius(radius: ArrayLike) -> FloatArray | float:
-    """Return ``radius`` [m] (scalar or array), each entry in ``[MIN_SCALE, MAX_MAGNITUDE]``."""
-    if isinstance(radius, float | int) and not isinstance(radius, bool):
-        return _check_positive_scalar("radius", radius)
-    r = _as_numbers("radius", radius)
-    if r.ndim == 0:
-        return _check_positive_scalar("radius", float(r))
-    if not bool(np.all((r >= MIN_SCALE) & (r <= MAX_MAGNITUDE))):
-        if not bool(np.all(np.isfinite(r))):
-            raise ValueError(f"radius must be finite, got {r}")
-        if bool(np.any(r <= 0.0)):
-            raise ValueError(f"radius must be positive, got {r}")
-        raise ValueError(f"radius must lie in [{MIN_SCALE:g}, {MAX_MAGNITUDE:g}], got {r}")
-    return r
-
-
-def _check_tie(tie: ArrayLike) -> FloatArray | float:
-    arr = _as_numbers("tie", tie)
-    if not np.all(np.abs(arr) == 1.0):
-        raise ValueError(f"tie must be +1 or -1, got {tie!r}")
-    return float(arr) if arr.ndim == 0 else arr
-
-
-def _check_responsibility(responsibility: ArrayLike) -> FloatArray | float:
-    """Return ``responsibility`` (scalar or array), each entry in ``(0, 1]``."""
-    if isinstance(responsibility, float | int) and not isinstance(responsibility, bool):
-        x = float(responsibility)
-        if not (0.0 < x <= 1.0):
-            raise ValueError(f"responsibility must lie in (0, 1], got {x}")
-        return x
-    r = _as_numbers("responsibility", responsibility)
-    if not bool(np.all((r > 0.0) & (r <= 1.0))):
-        raise ValueError(f"responsibility must lie in (0, 1], got {r}")
-    return float(r) if r.ndim == 0 else r
+def _unit(normal: ArrayLike, name: str = "normal") -> tuple[FloatArray, float]:
+    """A finite non-zero 2-vector and its norm."""
+    n = checks.vector(normal, name)
+    norm = math.hypot(float(n[0]), float(n[1]))
+    if norm == 0.0:
+        raise InputError(name, "must be non-zero, got [0.0, 0.0]")
+    return n, norm
 
 
 # --------------------------------------------------------------------------------------
 # HalfPlane
 # --------------------------------------------------------------------------------------
-
-
-def _readonly_vec(name: str, value: ArrayLike) -> FloatArray:
-    try:
-        arr = np.array(value, dtype=np.float64, copy=True)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name} must be a numeric array, got {value!r}") from exc
-    if arr.shape != (2,):
-        raise ValueError(f"{name} must have shape (2,), got {arr.shape}")
-    if not bool(np.all(np.isfinite(arr))):
-        raise ValueError(f"{name} must be finite, got {arr}")
-    arr.flags.writeable = False
-    return arr
 
 
 @dataclass(frozen=True, eq=False)
@@ -236,23 +186,15 @@ class HalfPlane:
     offset: float
 
     def __post_init__(self) -> None:
-        n = _readonly_vec("normal", self.normal)
-        norm = math.hypot(float(n[0]), float(n[1]))
-        if norm == 0.0:
-            raise ValueError("normal must be non-zero, got [0. 0.]")
+        n, norm = _unit(self.normal)
         if abs(norm - 1.0) > _UNIT_TOL:
-            raise ValueError(
-                f"normal must be a unit vector (|normal| = {norm!r}); "
-                "use HalfPlane.from_normal_offset to normalise"
+            raise InputError(
+                "normal",
+                f"must be a unit vector (|normal| = {norm!r}); "
+                "use HalfPlane.from_normal_offset to normalise",
             )
-        try:
-            off = float(self.offset)
-        except (TypeError, ValueError) as exc:
-            raise ValueError(f"offset must be a real scalar, got {self.offset!r}") from exc
-        if not math.isfinite(off):
-            raise ValueError(f"offset must be finite, got {off}")
         object.__setattr__(self, "normal", n)
-        object.__setattr__(self, "offset", off)
+        object.__setattr__(self, "offset", checks.number(self.offset, "offset"))
 
     # construction -------------------------------------------------------------------
     @classmethod
@@ -262,13 +204,8 @@ class HalfPlane:
         The normal is divided by its norm and so is the offset, which leaves the set
         unchanged.
         """
-        n = _readonly_vec("normal", normal)
-        norm = math.hypot(float(n[0]), float(n[1]))
-        if norm == 0.0:
-            raise ValueError("normal must be non-zero, got [0. 0.]")
-        off = float(offset)
-        if not math.isfinite(off):
-            raise ValueError(f"offset must be finite, got {off}")
+        n, norm = _unit(normal)
+        off = checks.number(offset, "offset")
         return cls(n / norm, off / norm)
 
     @classmethod
@@ -277,11 +214,8 @@ class HalfPlane:
 
         The set is ``{v : n_hat @ (v - point) <= 0}`` with ``n_hat = normal / |normal|``.
         """
-        p = _readonly_vec("point", point)
-        n = _readonly_vec("normal", normal)
-        norm = math.hypot(float(n[0]), float(n[1]))
-        if norm == 0.0:
-            raise ValueError("normal must be non-zero, got [0. 0.]")
+        p = checks.vector(point, "point")
+        n, norm = _unit(normal)
         n_hat = n / norm
         return cls(n_hat, float(n_hat @ p))
 
@@ -292,7 +226,7 @@ class HalfPlane:
         ``v`` has shape ``(2,)`` (returns a float) or ``(..., 2)`` (returns ``(...)``).
         For a unit normal this is the signed Euclidean distance to the boundary line.
         """
-        arr = _as_vec("v", v, batched=True)
+        arr = _vectors(v, "v", None)
         out = arr @ self.normal - self.offset
         return float(out) if out.ndim == 0 else out
 
@@ -314,7 +248,7 @@ class HalfPlane:
 
     def shifted(self, delta: ArrayLike) -> HalfPlane:
         """Return the half-plane translated by ``delta`` [m/s]: ``{v + delta : v in self}``."""
-        d = _readonly_vec("delta", delta)
+        d = checks.vector(delta, "delta")
         return HalfPlane(self.normal, self.offset + float(self.normal @ d))
 
     def isclose(self, other: HalfPlane, tol: float = 1e-9) -> bool:
@@ -347,7 +281,7 @@ def stack_halfplanes(halfplanes: Iterable[HalfPlane]) -> tuple[FloatArray, Float
     hps = list(halfplanes)
     for k, hp in enumerate(hps):
         if not isinstance(hp, HalfPlane):
-            raise ValueError(f"halfplanes[{k}] must be a HalfPlane, got {type(hp).__name__}")
+            raise InputError(f"halfplanes[{k}]", f"must be a HalfPlane, got {checks.describe(hp)}")
     if not hps:
         return np.zeros((0, 2)), np.zeros(0)
     g = np.array([hp.normal for hp in hps], dtype=np.float64)
@@ -390,20 +324,18 @@ class TruncatedVO:
     tau: float
 
     def __post_init__(self) -> None:
-        p = _readonly_vec("p_rel", self.p_rel)
-        _check_finite_bounded("p_rel", p)
-        object.__setattr__(self, "p_rel", p)
-        object.__setattr__(self, "radius", _check_positive_scalar("radius", self.radius))
-        object.__setattr__(self, "tau", _check_positive_scalar("tau", self.tau))
+        object.__setattr__(self, "p_rel", checks.vector(self.p_rel, "p_rel", "magnitude"))
+        object.__setattr__(self, "radius", _positive(self.radius, "radius"))
+        object.__setattr__(self, "tau", _positive(self.tau, "tau"))
 
     @classmethod
     def from_agents(
         cls, p_a: ArrayLike, p_b: ArrayLike, r_a: float, r_b: float, tau: float
     ) -> TruncatedVO:
         """VO of robot A (position ``p_a`` [m], radius ``r_a`` [m]) induced by B."""
-        pa = _readonly_vec("p_a", p_a)
-        pb = _readonly_vec("p_b", p_b)
-        return cls(pb - pa, float(r_a) + float(r_b), tau)
+        pa = checks.vector(p_a, "p_a", "magnitude")
+        pb = checks.vector(p_b, "p_b", "magnitude")
+        return cls(pb - pa, checks.number(r_a, "r_a") + checks.number(r_b, "r_b"), tau)
 
     # shape --------------------------------------------------------------------------
     @property
@@ -474,7 +406,7 @@ class TruncatedVO:
         closest approach of the segment ``{t v : t in [0, tau]}`` to ``p_rel`` is
         strictly less than ``R``. Accepts ``(2,)`` or batched ``(..., 2)``.
         """
-        arr = _as_vec("v", v, batched=True)
+        arr = _vectors(v, "v", None)
         vv = np.einsum("...i,...i->...", arr, arr)
         vp = arr @ self.p_rel
         safe = np.where(vv > 0.0, vv, 1.0)
@@ -494,8 +426,7 @@ class TruncatedVO:
         twice the farthest point of the cut-off circle). When ``overlapping`` the
         VO is the whole plane and the result is empty, shape ``(0, 2)``.
         """
-        if int(n_points) < 2:
-            raise ValueError(f"n_points must be at least 2, got {n_points}")
+        n_points = checks.integer(n_points, "n_points", minimum=2)
         legs = self._legs()
         tangents = self.tangent_points()
         if legs is None or tangents is None:
@@ -506,9 +437,7 @@ class TruncatedVO:
         far = 2.0 * (math.hypot(float(center[0]), float(center[1])) + rc)
         if extent is None:
             extent = far
-        extent = float(extent)
-        if not (math.isfinite(extent) and extent > 0.0):
-            raise ValueError(f"extent must be positive and finite, got {extent}")
+        extent = checks.number(extent, "extent", positive=True)
         # Arc between the outward normals of the legs, passing through -p_rel_hat.
         beta = math.atan2(-float(self.p_rel[1]), -float(self.p_rel[0]))
         half = math.acos(min(1.0, self.radius / math.hypot(*self.p_rel)))
@@ -636,24 +565,6 @@ def _pair(x: FloatArray, y: FloatArray) -> FloatArray:
     return out
 
 
-def _validate_batch(**arrays: FloatArray) -> None:
-    """One cheap bound check over all arrays; name the culprit only on failure."""
-    # NaN and inf fail the comparison; a sum of squares within bound^2 bounds every entry.
-    total = sum(float(np.vdot(a, a)) for a in arrays.values())
-    if not total <= MAX_MAGNITUDE * MAX_MAGNITUDE:
-        for name, arr in arrays.items():
-            _check_finite_bounded(name, arr)
-
-
-def _check_broadcast(**shapes: tuple[int, ...]) -> None:
-    """Raise naming the arguments when their leading shapes do not broadcast together."""
-    try:
-        np.broadcast_shapes(*shapes.values())
-    except ValueError:
-        shown = ", ".join(f"{name} {shape}" for name, shape in shapes.items())
-        raise ValueError(f"leading shapes must broadcast together, got {shown}") from None
-
-
 def _common_shape(
     comps: list[FloatArray], extras: list[FloatArray | float]
 ) -> tuple[list[FloatArray], list[FloatArray | float], tuple[int, ...]]:
@@ -705,15 +616,13 @@ def escape_vectors(
     EscapeRows
         See ``escape_vector`` for the math and the degenerate cases.
     """
-    p = _as_vec("p_rel", p_rel, batched=True)
-    v = _as_vec("v_rel", v_rel, batched=True)
     if validate:
-        _validate_batch(p_rel=p, v_rel=v)
-        radius = _check_radius(radius)
-        tau = _check_positive_scalar("tau", tau)
-        dt = _check_positive_scalar("dt", dt)
+        p, v = _vectors(p_rel, "p_rel"), _vectors(v_rel, "v_rel")
+        radius = _scalars(radius, "radius", "scale")
+        tau, dt = _positive(tau, "tau"), _positive(dt, "dt")
         _check_broadcast(p_rel=p.shape[:-1], v_rel=v.shape[:-1], radius=np.shape(radius))
     else:
+        p, v = np.asarray(p_rel, dtype=np.float64), np.asarray(v_rel, dtype=np.float64)
         radius = _as_float_or_array(radius)
     (px, py, vx, vy), (r,), shape = _common_shape(
         [p[..., 0], p[..., 1], v[..., 0], v[..., 1]], [radius]
@@ -761,10 +670,9 @@ class Escape:
     inside: bool
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "u", _readonly_vec("u", self.u))
-        object.__setattr__(self, "normal", _readonly_vec("normal", self.normal))
-        if self.case not in CASE_NAMES:
-            raise ValueError(f"case must be one of {CASE_NAMES}, got {self.case!r}")
+        object.__setattr__(self, "u", checks.vector(self.u, "u"))
+        object.__setattr__(self, "normal", checks.vector(self.normal, "normal"))
+        checks.choice(self.case, "case", CASE_NAMES)
         object.__setattr__(self, "inside", bool(self.inside))
 
     @property
@@ -826,18 +734,15 @@ def escape_vector(
     -------
     Escape
     """
-    p = _as_vec("p_rel", p_rel, batched=False)
-    v = _as_vec("v_rel", v_rel, batched=False)
-    _check_finite_bounded("p_rel", p)
-    _check_finite_bounded("v_rel", v)
-    r = _check_positive_scalar("radius", radius)
-    tau = _check_positive_scalar("tau", tau)
-    dt = _check_positive_scalar("dt", dt)
-    nx, ny, sep, cases, inside = _escape_core(
-        p[0:1], p[1:2], v[0:1], v[1:2], r, 1.0 / tau, 1.0 / dt
+    rows = escape_vectors(
+        checks.array(p_rel, "p_rel", (2,)),
+        checks.array(v_rel, "v_rel", (2,)),
+        _positive(radius, "radius"),
+        _positive(tau, "tau"),
+        _positive(dt, "dt"),
+        validate=False,
     )
-    n = np.array([nx[0], ny[0]])
-    return Escape(sep[0] * n, n, CASE_NAMES[int(cases[0])], bool(inside[0]))
+    return Escape(rows.u, rows.outward, CASE_NAMES[int(rows.cases)], bool(rows.inside))
 
 
 # --------------------------------------------------------------------------------------
@@ -924,17 +829,13 @@ def oca_rows(
     -------
     OCARows
     """
-    pa = _as_vec("p_a", p_a, batched=True)
-    va = _as_vec("v_a", v_a, batched=True)
-    pb = _as_vec("p_b", p_b, batched=True)
-    vb = _as_vec("v_b", v_b, batched=True)
     if validate:
-        _validate_batch(p_a=pa, v_a=va, p_b=pb, v_b=vb)
-        radius = _check_radius(radius)
-        responsibility = _check_responsibility(responsibility)
-        tie = _check_tie(tie)
-        tau = _check_positive_scalar("tau", tau)
-        dt = _check_positive_scalar("dt", dt)
+        pa, va = _vectors(p_a, "p_a"), _vectors(v_a, "v_a")
+        pb, vb = _vectors(p_b, "p_b"), _vectors(v_b, "v_b")
+        radius = _scalars(radius, "radius", "scale")
+        responsibility = _scalars(responsibility, "responsibility", "responsibility")
+        tie = _tie(tie)
+        tau, dt = _positive(tau, "tau"), _positive(dt, "dt")
         _check_broadcast(
             p_a=pa.shape[:-1],
             v_a=va.shape[:-1],
@@ -945,6 +846,8 @@ def oca_rows(
             tie=np.shape(tie),
         )
     else:
+        pa, va = np.asarray(p_a, dtype=np.float64), np.asarray(v_a, dtype=np.float64)
+        pb, vb = np.asarray(p_b, dtype=np.float64), np.asarray(v_b, dtype=np.float64)
         radius = _as_float_or_array(radius)
         responsibility = _as_float_or_array(responsibility)
         tie = _as_float_or_array(tie)
@@ -967,6 +870,9 @@ def oca_rows(
     outward = _pair(nx, ny)
     rows = OCARows(-outward, offsets, sep[..., None] * outward, outward, cases, inside)
     return _drop_unit_axis(rows) if shape == () else rows
+
+
+_AGENTS = ("p_a", "v_a", "p_b", "v_b")
 
 
 def oca_halfplane(
@@ -1015,21 +921,13 @@ def oca_halfplane(
     -------
     HalfPlane
     """
-    vecs = {
-        name: _as_vec(name, val, batched=False)
-        for name, val in (("p_a", p_a), ("v_a", v_a), ("p_b", p_b), ("v_b", v_b))
-    }
-    for name, arr in vecs.items():
-        _check_finite_bounded(name, arr)
+    agents = zip(_AGENTS, (p_a, v_a, p_b, v_b), strict=True)
     rows = oca_rows(
-        vecs["p_a"],
-        vecs["v_a"],
-        vecs["p_b"],
-        vecs["v_b"],
-        _check_positive_scalar("radius", radius),
-        _check_positive_scalar("tau", tau),
-        _check_positive_scalar("dt", dt),
-        _check_responsibility(float(responsibility)),
+        *(checks.array(val, name, (2,)) for name, val in agents),
+        _positive(radius, "radius"),
+        _positive(tau, "tau"),
+        _positive(dt, "dt"),
+        checks.number(responsibility, "responsibility", "responsibility", positive=True),
         validate=False,
     )
     return HalfPlane(rows.normals, float(rows.offsets))

@@ -393,7 +393,7 @@ def test_orca_velocity_solves_rvo2_linear_programs_on_rvo2_lines():
 
 def test_orca_velocity_names_bad_input():
     G, h = np.array([[1.0, 0.0]]), np.array([0.5])
-    with pytest.raises(ValueError, match="normals must be unit"):
+    with pytest.raises(ValueError, match="normals: must be unit"):
         orca_velocity([0.0, 0.0], 2 * G, h, 1.0)
     with pytest.raises(ValueError, match="offsets"):
         orca_velocity([0.0, 0.0], G, [0.5, 0.5], 1.0)
@@ -404,8 +404,10 @@ def test_orca_velocity_names_bad_input():
     with pytest.raises(ValueError, match="v_pref"):
         orca_velocity([np.nan, 0.0], G, h, 1.0)
     model = DoubleIntegrator(mass=1.0, input_bound=(1.0, 1.0), max_speed=1.0)
-    with pytest.raises(ValueError, match="selection must be one of 'rvo2', 'l1'"):
+    with pytest.raises(ValueError, match="selection: must be one of rvo2, l1, got string 'qp'"):
         ORCAController(model, MPCSettings(), LEADER, selection="qp")
+    with pytest.raises(TypeError, match="safety_radus"):  # a typo is not swallowed
+        ORCAController(model, MPCSettings(), LEADER, safety_radus=0.3)
 
 
 def test_without_rows_orca_velocity_is_the_preference_within_the_disc():

@@ -31,16 +31,17 @@ import time
 
 import numpy as np
 
+from vompc_edu import checks
+from vompc_edu.checks import InputError
 from vompc_edu.geometry import oca_rows
-from vompc_edu.mpc import (
+from vompc_edu.plans import (
     HalfPlaneRows,
     Obstacles,
     StepResult,
     TeamPlan,
-    _as_array,
-    _check_count,
     check_controller_arguments,
     check_step_arguments,
+    robot_indices,
 )
 from vompc_edu.settings import MPCSettings
 
@@ -193,17 +194,15 @@ def orca_velocity(v_pref, normals, offsets, max_speed: float, *, n_hard: int = 0
         How many leading rows are never relaxed (RVO2's static-obstacle lines); 0 for
         the rows of discs (agents, moving obstacles).
     """
-    v_pref = _as_array(v_pref, (2,), "v_pref")
-    normals = _as_array(normals, (None, 2), "normals")
-    offsets = _as_array(offsets, (normals.shape[0],), "offsets")
+    v_pref = checks.array(v_pref, "v_pref", (2,))
+    normals = checks.array(normals, "normals", (None, 2))
+    offsets = checks.array(offsets, "offsets", (normals.shape[0],))
     if np.any(np.abs(np.hypot(normals[:, 0], normals[:, 1]) - 1.0) > 1e-9):
-        raise ValueError("normals must be unit vectors")
-    max_speed = float(max_speed)
-    if not (math.isfinite(max_speed) and max_speed > 0.0):
-        raise ValueError(f"max_speed must be positive and finite, got {max_speed!r}")
-    n_hard = _check_count(n_hard, "n_hard", 0)
+        raise InputError("normals", "must be unit vectors")
+    max_speed = checks.number(max_speed, "max_speed", "scale", positive=True)
+    n_hard = checks.integer(n_hard, "n_hard", minimum=0)
     if n_hard > normals.shape[0]:
-        raise ValueError(f"n_hard must be at most the number of rows {normals.shape[0]}")
+        raise InputError("n_hard", f"must be at most the number of rows {normals.shape[0]}")
     rows = [(float(a), float(b), float(c)) for (a, b), c in zip(normals, offsets, strict=True)]
     target = (float(v_pref[0]), float(v_pref[1]))
     v, failed = _incremental_lp(rows, max_speed, target, False)
@@ -230,7 +229,9 @@ class ORCAController:
     (1 m/s for a model without a top speed); with `formation` the slot is replaced by the
     point that minimises VO-MPC's position and formation terms (`preferred_velocity`, the
     `orca_formation` controller kind). `time_horizon` is the VO horizon of the rows
-    (`ORCA_TIME_HORIZON`; `None`: the settings' `tau`). `selection` chooses the velocity rule:
+    (`ORCA_TIME_HORIZON`; `None`: the settings' `tau`). `n_obstacles` and `n_robots` are
+    checked and otherwise unused (ORCA sizes nothing in advance): they keep the constructor's
+    keywords those of `VOMPCController`. `selection` chooses the velocity rule:
 
     * `"rvo2"` (default): RVO2's, `orca_velocity` with the disc `|v| <= v_max`, every
       row relaxed when the rows leave no common velocity (least largest violation).
@@ -257,41 +258,37 @@ class ORCAController:
         neighbour_offsets=None,
         formation: bool = False,
         time_horizon: float | None = ORCA_TIME_HORIZON,
-        **_unused,
+        n_obstacles: int = 0,
+        n_robots: int = 1,
     ) -> None:
         check_controller_arguments(model, settings, leader, safety_radius)
-        if selection not in SELECTIONS:
-            raise ValueError(
-                f"selection must be one of {', '.join(map(repr, SELECTIONS))}, got {selection!r}"
-            )
+        self.selection = checks.choice(selection, "selection", SELECTIONS)
         self.model = model
         self.settings = settings
         self.leader = leader
-        self.offset = _as_array(offset, (2,), "offset")
-        self.index = _check_count(index, "index", 0)
+        self.offset = checks.array(offset, "offset", (2,))
+        self.index = checks.integer(index, "index", minimum=0)
         self.safety_radius = float(safety_radius)
-        self.position_gain = float(position_gain)
+        self.position_gain = checks.number(position_gain, "position_gain", nonnegative=True)
+        speed_fraction = checks.number(speed_fraction, "speed_fraction", positive=True)
         vmax = float(model.max_speed())
         self.max_speed = speed_fraction * vmax if math.isfinite(vmax) else 1.0
-        self.selection = selection
-        self.slack_weight = float(slack_weight)
-        if not isinstance(formation, bool):
-            raise ValueError(f"formation must be true or false, got {formation!r}")
-        self.formation = formation
-        if time_horizon is not None and not (
-            isinstance(time_horizon, int | float)
-            and not isinstance(time_horizon, bool)
-            and math.isfinite(time_horizon)
-            and time_horizon > 0
-        ):
-            raise ValueError(f"time_horizon must be positive [s] or None, got {time_horizon!r}")
-        self.time_horizon = None if time_horizon is None else float(time_horizon)
-        self.neighbours = tuple(int(j) for j in neighbours)
+        self.slack_weight = checks.number(slack_weight, "slack_weight", "weight")
+        self.formation = checks.flag(formation, "formation")
+        self.time_horizon = (
+            None
+            if time_horizon is None
+            else checks.number(time_horizon, "time_horizon", "duration")
+        )
+        self.neighbours = robot_indices(neighbours, "neighbours")
         if neighbour_offsets is None:
             neighbour_offsets = np.zeros((len(self.neighbours), 2))
-        self.neighbour_offsets = _as_array(
-            neighbour_offsets, (len(self.neighbours), 2), "neighbour_offsets"
+        self.neighbour_offsets = checks.array(
+            neighbour_offsets, "neighbour_offsets", (len(self.neighbours), 2)
         )
+        # sized like VOMPCController's, so that one factory builds either; ORCA keeps no slots
+        checks.integer(n_obstacles, "n_obstacles", "obstacles")
+        checks.integer(n_robots, "n_robots", "robots")
         self._speed_G, self._speed_h = _polygon_speed_limit(self.max_speed)
 
     def reconfigure(self, settings: MPCSettings) -> None:
@@ -324,7 +321,7 @@ class ORCAController:
             if total > 0:
                 target = (w.position * target + w.formation * implied.sum(axis=0)) / total
         v = self.leader.velocity(np.array([t]))[0] + self.position_gain * (
-            target - self.model.position(x0)
+            target - np.asarray(x0, dtype=float)[:2]
         )
         speed = float(np.linalg.norm(v))
         return v if speed <= self.max_speed else v * (self.max_speed / speed)
@@ -408,11 +405,11 @@ class ORCAController:
         model, dt = self.model, self.settings.dt
         u0 = np.zeros(model.nu)
         x_bar, _A, B = model.step_with_jacobians(
-            x0[None], u0[None], dt, self.settings.substeps or None
+            x0[None], u0[None], dt, self.settings.substeps or None, check=False
         )
         x_bar, B = x_bar[0], B[0]
-        J = model.world_velocity_jacobian(x_bar[None])[0] @ B
-        r = model.world_velocity(x_bar[None])[0] - v_des
+        J = model.world_velocity_jacobian(x_bar[None], check=False)[0] @ B
+        r = model.world_velocity(x_bar[None], check=False)[0] - v_des
         reg = model.stage_regularisation()
         Breg = np.sqrt(reg)[:, None] * B
         H = 2.0 * (J.T @ J + Breg.T @ Breg + 1e-6 * np.eye(model.nu))
@@ -422,7 +419,7 @@ class ORCAController:
             H, f, np.zeros((0, model.nu)), bound, -bound, np.zeros(model.nu, np.int32)
         )
         if flag not in (1, 2) or not np.all(np.isfinite(u)):
-            return model.brake_input(x0)
+            return model.brake_input(x0, check=False)
         return np.clip(u, -bound, bound)
 
     def _choose(self, x0, t, obstacles, team):
@@ -465,24 +462,12 @@ class ORCAController:
         u = self.track_velocity(x0, v_des)
         t2 = time.perf_counter()
         U = np.tile(u, (s.horizon, 1))
-        X = model.rollout(x0, U, s.dt, s.substeps or None)
+        X = model.rollout(x0, U, s.dt, s.substeps or None, check=False)
         used = normals.shape[1]
-        w1 = model.world_velocity(X[1:2])
+        w1 = model.world_velocity(X[1:2], check=False)
         violation = np.einsum("kmi,ki->km", normals, w1) - offsets
         if rows is None:
-            z2 = np.zeros((1, 0, 2))
-            hp = HalfPlaneRows(
-                z2,
-                np.zeros((1, 0)),
-                z2,
-                z2,
-                z2,
-                np.zeros(0),
-                np.zeros((1, 0), bool),
-                np.zeros((1, 0)),
-                (),
-                0,
-            )
+            hp = HalfPlaneRows.empty(1)
         else:
             hp = HalfPlaneRows(
                 normals,

@@ -22,14 +22,24 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Iterable, Mapping
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 
 import numpy as np
 
+from vompc_edu import checks
 from vompc_edu.backends import QPSolution, QPSolver, available_solvers, make_solver
-from vompc_edu.geometry import MAX_MAGNITUDE, MIN_SCALE, HalfPlane, oca_rows
-from vompc_edu.models import RobotModel
+from vompc_edu.checks import MIN_SCALE, InputError
+from vompc_edu.geometry import oca_rows
+from vompc_edu.plans import (
+    FALLBACK_KINDS,
+    HalfPlaneRows,
+    Obstacles,
+    StepResult,
+    TeamPlan,
+    check_controller_arguments,
+    check_step_arguments,
+    robot_indices,
+)
 from vompc_edu.qp import OUTPUTS, QPStructure, QuadraticProgram, StageData
 from vompc_edu.settings import MPCSettings
 
@@ -45,10 +55,6 @@ __all__ = [
 LINE_SEARCH_STEPS = (1.0, 0.5, 0.25, 0.125)
 """Step lengths the globalised iteration tries, longest first (`MPCSettings.line_search`)."""
 
-FALLBACK_KINDS = ("none", "backend", "shifted_plan", "brake")
-"""What a step's input came from: the chosen solver, another solver, the previous plan
-shifted by one step, or the model's braking input."""
-
 
 def buf_steps0(n: int) -> np.ndarray:
     """`0, 1, ..., n-1` as floats (cached)."""
@@ -61,245 +67,6 @@ def buf_steps0(n: int) -> np.ndarray:
 
 _STEPS: dict[int, np.ndarray] = {}
 _NO_ROBOTS = np.zeros(0, dtype=int)
-
-
-def _as_array(value, shape: tuple[int | None, ...], name: str) -> np.ndarray:
-    """`value` as a float array of `shape` (None: any length), finite, within `MAX_MAGNITUDE`.
-
-    The bound is the one `oca_rows` validates: the controller builds its rows without
-    validation, so what it is given must already lie in that range.
-    """
-    if isinstance(value, str | bytes):
-        raise ValueError(f"{name} must be an array of numbers, got {value!r}")
-    try:
-        arr = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be an array of numbers, got {value!r}") from None
-    if arr.ndim != len(shape) or any(
-        s is not None and s != a for s, a in zip(shape, arr.shape, strict=True)
-    ):
-        want = "(" + ", ".join("n" if s is None else str(s) for s in shape) + ")"
-        raise ValueError(f"{name} must have shape {want}, got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} must be finite")
-    if arr.size and float(np.max(np.abs(arr))) > MAX_MAGNITUDE:
-        raise ValueError(f"{name} must have magnitude at most {MAX_MAGNITUDE:g}")
-    return arr
-
-
-def _check_radii(radii: np.ndarray, name: str) -> None:
-    if radii.size and float(np.min(radii)) < MIN_SCALE:
-        raise ValueError(f"{name} must be at least {MIN_SCALE:g} m (positive)")
-
-
-def check_controller_arguments(model, settings, leader, safety_radius) -> None:
-    """The arguments every controller shares: raise `ValueError` naming a bad one."""
-    if not isinstance(model, RobotModel):
-        raise ValueError(f"model must be a RobotModel (make_model), got {model!r}")
-    if not isinstance(settings, MPCSettings):
-        raise ValueError("settings must be an MPCSettings")
-    if not (
-        callable(getattr(leader, "position", None)) and callable(getattr(leader, "velocity", None))
-    ):
-        raise ValueError(f"leader must be a path with position(t) and velocity(t), got {leader!r}")
-    if (
-        isinstance(safety_radius, bool)
-        or not isinstance(safety_radius, int | float | np.number)
-        or not (math.isfinite(safety_radius) and MIN_SCALE <= safety_radius <= MAX_MAGNITUDE)
-    ):
-        raise ValueError(f"safety_radius must be positive, got {safety_radius!r}")
-
-
-def check_step_arguments(
-    model, x0, t, obstacles, team, horizon: int, neighbours: tuple[int, ...] = ()
-) -> tuple[np.ndarray, float, Obstacles]:
-    """A step's arguments, checked: `(x0, t, obstacles)` (None obstacles: none).
-
-    `x0` and `t` must lie within `MAX_MAGNITUDE`, the range `oca_rows` validates (the
-    controllers build their rows without validation); `team` must hold `horizon + 1`
-    predicted steps and every neighbour.
-    """
-    x0 = model.validate_state(x0, "x0")
-    if x0.ndim != 1:
-        raise ValueError(f"x0 must be one state of shape ({model.nx},), got {x0.shape}")
-    if float(np.max(np.abs(x0))) > MAX_MAGNITUDE:
-        raise ValueError(f"x0 must have magnitude at most {MAX_MAGNITUDE:g}")
-    if isinstance(t, bool) or not isinstance(t, int | float | np.number):
-        raise ValueError(f"t must be a number [s], got {t!r}")
-    t = float(t)
-    if not (math.isfinite(t) and abs(t) <= MAX_MAGNITUDE):
-        raise ValueError(f"t must be finite, within ±{MAX_MAGNITUDE:g} s, got {t!r}")
-    if obstacles is None:
-        obstacles = Obstacles.none()
-    elif not isinstance(obstacles, Obstacles):
-        raise ValueError(f"obstacles must be an Obstacles or None, got {type(obstacles).__name__}")
-    if team is not None:
-        if not isinstance(team, TeamPlan):
-            raise ValueError(f"team must be a TeamPlan or None, got {type(team).__name__}")
-        if team.positions.shape[1] < horizon + 1:
-            raise ValueError(
-                f"team predictions need {horizon + 1} steps, got {team.positions.shape[1]}"
-            )
-        needed = max(neighbours, default=-1) + 1
-        if team.n_robots < needed:
-            raise ValueError(
-                f"team has {team.n_robots} robots, but neighbours {neighbours} need {needed}"
-            )
-    return x0, t, obstacles
-
-
-def _check_count(value, name: str, minimum: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < minimum:
-        raise ValueError(f"{name} must be an integer of at least {minimum}, got {value!r}")
-    return int(value)
-
-
-@dataclass(frozen=True)
-class Obstacles:
-    """Moving discs predicted at constant velocity (Section III-B).
-
-    `positions` `(n, 2)` [m] at the current time, `velocities` `(n, 2)` [m/s],
-    `radii` `(n,)` [m] body radii.
-    """
-
-    positions: np.ndarray
-    velocities: np.ndarray
-    radii: np.ndarray
-
-    def __post_init__(self) -> None:
-        p = _as_array(self.positions, (None, 2), "obstacle positions")
-        n = p.shape[0]
-        v = _as_array(self.velocities, (n, 2), "obstacle velocities")
-        r = _as_array(self.radii, (n,), "obstacle radii")
-        _check_radii(r, "obstacle radii")
-        object.__setattr__(self, "positions", p)
-        object.__setattr__(self, "velocities", v)
-        object.__setattr__(self, "radii", r)
-
-    @classmethod
-    def none(cls) -> Obstacles:
-        """No obstacles."""
-        return cls(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0))
-
-    def __len__(self) -> int:
-        return int(self.positions.shape[0])
-
-    def predict(self, times: np.ndarray) -> np.ndarray:
-        """Positions `(len(times), n, 2)` [m] after `times` [s] at constant velocity."""
-        times = np.asarray(times, dtype=float)
-        return self.positions[None] + times[:, None, None] * self.velocities[None]
-
-
-@dataclass(frozen=True)
-class TeamPlan:
-    """What the robots broadcast (Assumption 1): predicted positions and velocities.
-
-    `positions`, `velocities`: `(n_robots, N + 1, 2)` at `t_k + k dt`, `k = 0..N` (row 0 is
-    the measured state); `radii` `(n_robots,)` body radii [m]. A robot ignores its own row.
-    """
-
-    positions: np.ndarray
-    velocities: np.ndarray
-    radii: np.ndarray
-
-    def __post_init__(self) -> None:
-        p = _as_array(self.positions, (None, None, 2), "team positions")
-        v = _as_array(self.velocities, p.shape, "team velocities")
-        r = _as_array(self.radii, (p.shape[0],), "team radii")
-        _check_radii(r, "team radii")
-        object.__setattr__(self, "positions", p)
-        object.__setattr__(self, "velocities", v)
-        object.__setattr__(self, "radii", r)
-
-    @property
-    def n_robots(self) -> int:
-        """Number of robots in the team."""
-        return int(self.positions.shape[0])
-
-
-@dataclass
-class HalfPlaneRows:
-    """The OCA half-planes of one step, for drawing and inspection.
-
-    Row `[k, m]` constrains the world velocity of predicted state `k + 1` against source
-    `m` (`sources[m]` is `("obstacle", j)` or `("robot", j)`); only the first `used` slots
-    belong to a source, the rest are inert.
-    """
-
-    normals: np.ndarray
-    """`(N, M, 2)` unit normals; allowed set `normal @ v <= offset` [m/s]."""
-    offsets: np.ndarray
-    """`(N, M)` [m/s]."""
-    escape: np.ndarray
-    """`(N, M, 2)` escape vectors `u` of eq. (12) [m/s]."""
-    relative_velocity: np.ndarray
-    """`(N, M, 2)` `v_rel = v_a - v_b` the rows were built from [m/s]."""
-    relative_position: np.ndarray
-    """`(N, M, 2)` `p_rel = p_b - p_a` [m]."""
-    radius: np.ndarray
-    """`(M,)` combined radius of each source [m]."""
-    inside: np.ndarray
-    """`(N, M)` whether `v_rel` was inside the truncated VO (a collision within `tau`)."""
-    violation: np.ndarray
-    """`(N, M)` `normal @ v_{k+1} - offset` on the returned plan (positive: slack used) [m/s]."""
-    sources: tuple[tuple[str, int], ...]
-    used: int
-
-    def at(self, k: int = 0) -> list[HalfPlane]:
-        """The half-planes of horizon step `k` as `HalfPlane` objects (used slots only)."""
-        return [HalfPlane(self.normals[k, m], float(self.offsets[k, m])) for m in range(self.used)]
-
-
-@dataclass
-class StepResult:
-    """Everything one control step produced; no solver object needs to be consulted."""
-
-    input: np.ndarray
-    """`(nu,)` the input applied now [N] (Algorithm 1, line 6)."""
-    states: np.ndarray
-    """`(N + 1, nx)` predicted states, row 0 the measured state."""
-    inputs: np.ndarray
-    """`(N, nu)` planned inputs [N]."""
-    status: str
-    """Status of the chosen solver's (last) attempt; `"solved"` when it succeeded."""
-    solver: str
-    """Solver that produced the plan (`""` for the shifted plan or braking)."""
-    backend: str
-    fallback: str
-    """One of `FALLBACK_KINDS`."""
-    halfplanes: HalfPlaneRows
-    slack: np.ndarray
-    """`(M,)` slack used per source, the largest over its rows [m/s] (0 when every row holds)."""
-    slack_first: np.ndarray
-    """`(M,)` slack of each source's first row, the one on the velocity about to be applied
-    [m/s]; slack further along the horizon mostly marks rows built at a guessed state that
-    the next steps will revise."""
-    objective: float
-    solve_time: float
-    """Solver wall time over all iterations and attempts [s]."""
-    build_time: float
-    """Linearisation, VO rows and QP assembly wall time [s]."""
-    iterations: int
-    """QPs solved (successive-linearisation iterations)."""
-    attempts: list[tuple[str, str, str]] = field(default_factory=list)
-    """`(backend, solver, status)` of every solve attempted, in order."""
-    timings: dict[str, float] = field(default_factory=dict)
-    """Wall time [s] of the step's pieces, summed over iterations and attempts: `guess`,
-    `linearise` (dynamics and outputs along the guess, references), `vo_rows` (the OCA
-    rows), `assemble` (the QP's matrices), `solve` (the solver calls), `total` (the whole
-    `make_step`, checks and result included)."""
-    time: float = 0.0
-    """Time `t_k` of the step [s]."""
-
-    @property
-    def slack_total(self) -> float:
-        """Sum of the slack [m/s]."""
-        return float(np.sum(self.slack))
-
-    @property
-    def positions(self) -> np.ndarray:
-        """`(N + 1, 2)` predicted positions [m]."""
-        return self.states[:, :2]
 
 
 class VOMPCController:
@@ -345,26 +112,21 @@ class VOMPCController:
         self.model = model
         self.settings = settings
         self.leader = leader
-        self.offset = _as_array(offset, (2,), "offset")
-        self.index = _check_count(index, "index", 0)
-        if isinstance(neighbours, str | bytes | Mapping) or not isinstance(neighbours, Iterable):
-            raise ValueError(f"neighbours must be robot indices, got {neighbours!r}")
-        neighbours = tuple(neighbours)
-        if not all(isinstance(j, int | np.integer) and not isinstance(j, bool) for j in neighbours):
-            raise ValueError(f"neighbours must be robot indices, got {neighbours!r}")
-        self.neighbours = tuple(int(j) for j in neighbours)
+        self.offset = checks.array(offset, "offset", (2,))
+        self.index = checks.integer(index, "index", minimum=0)
+        self.neighbours = robot_indices(neighbours, "neighbours")
         if neighbour_offsets is None:
             neighbour_offsets = np.zeros((len(self.neighbours), 2))
-        self.neighbour_offsets = _as_array(
-            neighbour_offsets, (len(self.neighbours), 2), "neighbour_offsets"
+        self.neighbour_offsets = checks.array(
+            neighbour_offsets, "neighbour_offsets", (len(self.neighbours), 2)
         )
         self.safety_radius = float(safety_radius)
-        self.n_robots = _check_count(n_robots, "n_robots", 1)
-        n_obstacles = _check_count(n_obstacles, "n_obstacles", 0)
-        if not 0 <= self.index < max(self.n_robots, 1):
-            raise ValueError(f"index {index} is outside the team of {n_robots}")
-        if any(not 0 <= j < self.n_robots or j == self.index for j in self.neighbours):
-            raise ValueError(f"neighbours {self.neighbours} must be other robots of the team")
+        self.n_robots = checks.integer(n_robots, "n_robots", "robots")
+        n_obstacles = checks.integer(n_obstacles, "n_obstacles", "obstacles")
+        if self.index >= self.n_robots:
+            raise InputError("index", f"{index} is outside the team of {n_robots}")
+        if any(j >= self.n_robots or j == self.index for j in self.neighbours):
+            raise InputError("neighbours", f"{self.neighbours} must be other robots of the team")
         self.substeps = settings.substeps or None
         self._neighbour_index = np.asarray(self.neighbours, dtype=int)
         self._formation_shift = self.offset[None, None, :] - self.neighbour_offsets[None]
@@ -405,7 +167,7 @@ class VOMPCController:
     def reconfigure(self, settings: MPCSettings) -> None:
         """Change settings; rebuilds the problem (weights and sizes are compiled in)."""
         if not isinstance(settings, MPCSettings):
-            raise ValueError("settings must be an MPCSettings")
+            raise InputError("settings", f"must be an MPCSettings, got {checks.describe(settings)}")
         old = self.settings
         self.settings = settings
         self.substeps = settings.substeps or None
@@ -430,11 +192,9 @@ class VOMPCController:
         if this controller had made it (e.g. to replay a recorded instant).
         """
         N, nx, nu = self.settings.horizon, self.model.nx, self.model.nu
-        X = _as_array(states, (N + 1, nx), "states")
-        U = _as_array(inputs, (N, nu), "inputs")
-        t = float(t)
-        if not math.isfinite(t):
-            raise ValueError("t must be finite")
+        X = checks.array(states, "states", (N + 1, nx))
+        U = checks.array(inputs, "inputs", (N, nu))
+        t = checks.number(t, "t", "magnitude")
         self._plan_X, self._plan_U, self._plan_time = X.copy(), U.copy(), t
         self._plan_shifts = 0
 
@@ -469,10 +229,9 @@ class VOMPCController:
                 X[0] = x0
                 return X, self._plan_U.copy()
         U = np.zeros((N, self.model.nu))
-        try:
-            X = self.model.rollout(x0, U, dt, self.substeps)[:N]
-        except ValueError as exc:  # RK4 diverges from a state far beyond the top speed
-            raise ValueError(f"x0 cannot be integrated at dt = {dt:g} s: {exc}") from None
+        X = self.model.rollout(x0, U, dt, self.substeps, check=False)[:N]
+        if not np.all(np.isfinite(X)):  # RK4 diverges from a state far beyond the top speed
+            raise InputError("x0", f"cannot be integrated at dt = {dt:g} s: RK4 diverged")
         return X, U
 
     def _rollout_guess(self, x0: np.ndarray, U: np.ndarray) -> np.ndarray | None:
@@ -778,7 +537,7 @@ class VOMPCController:
             return SparseAssembler(self.structure).assemble(stage).copy()
         if form == "condensed":
             return CondensedAssembler(self.structure).assemble(stage).copy()
-        raise ValueError(f"form must be 'sparse' or 'condensed', got {form!r}")
+        raise InputError("form", f"must be 'sparse' or 'condensed', got {checks.describe(form)}")
 
     def make_step(
         self, x0, t: float, obstacles: Obstacles | None = None, team: TeamPlan | None = None
@@ -995,11 +754,8 @@ class VOMPCController:
                 shift = 1 if abs(lag) > 1e-12 else 0
                 if self._plan_shifts + shift <= s.horizon - 1:
                     U = np.concatenate([self._plan_U[shift:], self._plan_U[-1:].repeat(shift, 0)])
-                    try:
-                        X = model.rollout(x0, U, s.dt, self.substeps)
-                    except ValueError:  # diverged: brake instead
-                        X = None
-                    if X is not None and np.all(np.isfinite(X)) and np.all(np.isfinite(U)):
+                    X = model.rollout(x0, U, s.dt, self.substeps, check=False)
+                    if np.all(np.isfinite(X)) and np.all(np.isfinite(U)):  # else brake
                         self._plan_shifts += shift
                         return X, U, "shifted_plan"
         # closed-loop braking over the horizon: the prediction the robot broadcasts
@@ -1007,29 +763,17 @@ class VOMPCController:
         U = np.empty((s.horizon, model.nu))
         X[0] = x0
         for k in range(s.horizon):
-            U[k] = model.brake_input(X[k])
-            X[k + 1] = model.step(X[k], U[k], s.dt, self.substeps)
+            U[k] = model.brake_input(X[k], check=False)
+            X[k + 1] = model.step(X[k], U[k], s.dt, self.substeps, check=False)
         self._plan_shifts = None
         return X, U, "brake"
 
     def _halfplane_rows(self, rows, X: np.ndarray) -> HalfPlaneRows:
         N = self.settings.horizon
         if rows is None:
-            z2 = np.zeros((N, 0, 2))
-            return HalfPlaneRows(
-                z2,
-                np.zeros((N, 0)),
-                z2,
-                z2,
-                z2,
-                np.zeros(0),
-                np.zeros((N, 0), bool),
-                np.zeros((N, 0)),
-                (),
-                0,
-            )
+            return HalfPlaneRows.empty(N)
         used = rows["normals"].shape[1]
-        w = self.model.world_velocity(X[1:])
+        w = self.model.world_velocity(X[1:], check=False)
         violation = np.einsum("kmi,ki->km", rows["normals"], w) - rows["offsets"]
         return HalfPlaneRows(
             normals=rows["normals"],

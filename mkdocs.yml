@@ -101,14 +101,17 @@ nav:
       - 7 Capstone, a study of your own: notebooks/07_capstone_study.ipynb
   - API reference:
       - api/index.md
+      - vompc_edu.checks: api/checks.md
       - vompc_edu.geometry: api/geometry.md
       - vompc_edu.models: api/models.md
       - vompc_edu.formation: api/formation.md
       - vompc_edu.settings: api/settings.md
       - vompc_edu.qp: api/qp.md
       - vompc_edu.backends: api/backends.md
+      - vompc_edu.plans: api/plans.md
       - vompc_edu.mpc: api/mpc.md
       - vompc_edu.baselines: api/baselines.md
+      - vompc_edu.controllers: api/controllers.md
       - vompc_edu.scenario: api/scenario.md
       - vompc_edu.sim: api/sim.md
       - vompc_edu.metrics: api/metrics.md

@@ -16,7 +16,7 @@ import sys
 
 def main(argv: list[str] | None = None) -> int:
     """Parse the arguments and serve the viewer until Ctrl-C; return the exit code."""
-    from vompc_edu.sim import CONTROLLER_KINDS
+    from vompc_edu.controllers import CONTROLLER_KINDS
 
     parser = argparse.ArgumentParser(
         prog="apps/viewer.py", description="Interactive VO-MPC viewer (viser)."

@@ -88,7 +88,7 @@ def _scheduler_address(text: str) -> str:
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of `vompc` (exposed for the docs and tests)."""
-    from vompc_edu.sim import CONTROLLER_KINDS
+    from vompc_edu.controllers import CONTROLLER_KINDS
 
     parser = _Parser(prog="vompc", description="VO-MPC formation control toolkit.")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)

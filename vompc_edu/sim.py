@@ -12,22 +12,21 @@ from __future__ import annotations
 
 import io
 import json
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from vompc_edu.baselines import ORCAController, mpc_without_vo_settings
-from vompc_edu.mpc import Obstacles, StepResult, TeamPlan, VOMPCController
+from vompc_edu import checks
+from vompc_edu.checks import InputError
+from vompc_edu.controllers import CONTROLLER_KINDS, check_kind, make_controller, settings_for
+from vompc_edu.plans import Obstacles, StepResult, TeamPlan
 from vompc_edu.scenario import Scenario
 from vompc_edu.settings import MPCSettings
 
 __all__ = ["CONTROLLER_KINDS", "SimLog", "Simulation", "run_scenario"]
 
-CONTROLLER_KINDS = ("vompc", "mpc", "orca", "orca_formation")
-"""`"vompc"` the paper's VO-MPC; `"mpc"` the formation MPC without OCA rows; `"orca"` pure
-ORCA with a velocity tracker (the paper's traditional VO)."""
+# `CONTROLLER_KINDS` is the registry's (`vompc_edu.controllers`), kept here for its readers.
 
 SAMPLES_PER_PERIOD = 5
 """Positions recorded per control period, so distance metrics see between the steps."""
@@ -116,6 +115,14 @@ class SimLog:
         r["obstacle_positions"].append(sim.obstacles.positions.copy())
         r["obstacle_velocities"].append(sim.obstacles.velocities.copy())
         r["obstacle_radii"].append(sim.obstacles.radii.copy())
+        self._cache = None
+
+    def replace_obstacles(self, obstacles: Obstacles) -> None:
+        """Record `obstacles` as those of the current time, replacing the last record."""
+        r = self.records
+        r["obstacle_positions"][-1] = obstacles.positions.copy()
+        r["obstacle_velocities"][-1] = obstacles.velocities.copy()
+        r["obstacle_radii"][-1] = obstacles.radii.copy()
         self._cache = None
 
     def append_step(self, results: list[StepResult]) -> None:
@@ -216,7 +223,7 @@ class Simulation:
     scenario
         A `vompc_edu.scenario.Scenario`.
     controller
-        One of `CONTROLLER_KINDS`.
+        One of `vompc_edu.controllers.CONTROLLER_KINDS`.
     settings
         MPC settings replacing the scenario's (`None` keeps them).
     integration_substeps
@@ -231,27 +238,15 @@ class Simulation:
         integration_substeps: int = 2,
     ) -> None:
         if not isinstance(scenario, Scenario):
-            raise ValueError(
-                f"scenario must be a Scenario (see load_scenario), got {type(scenario).__name__}"
-            )
-        if controller not in CONTROLLER_KINDS:
-            known = ", ".join(CONTROLLER_KINDS)
-            raise ValueError(f"controller must be one of {known}, got {controller!r}")
-        if (
-            isinstance(integration_substeps, bool)
-            or not isinstance(integration_substeps, int | np.integer)
-            or not 1 <= integration_substeps <= 1000
-        ):
-            raise ValueError(
-                f"integration_substeps must be an integer in 1..1000, got {integration_substeps!r}"
-            )
+            got = checks.describe(scenario)
+            raise InputError("scenario", f"must be a Scenario (see load_scenario), got {got}")
+        self.kind = check_kind(controller)
+        self.integration_substeps = checks.integer(
+            integration_substeps, "integration_substeps", "iterations"
+        )
         self.scenario = scenario
-        self.kind = controller
         self.model = scenario.build_model()
-        self.settings = scenario.mpc if settings is None else settings
-        if not isinstance(self.settings, MPCSettings):
-            raise ValueError("settings must be an MPCSettings")
-        self.integration_substeps = int(integration_substeps)
+        self.settings = scenario.mpc if settings is None else _settings(settings)
         self.formation = scenario.formation
         self.reset()
 
@@ -269,40 +264,26 @@ class Simulation:
 
     def controller_settings(self) -> MPCSettings:
         """Settings given to each robot's controller for this controller kind."""
-        if self.kind == "mpc":
-            return mpc_without_vo_settings(self.settings)
-        return self.settings
+        return settings_for(self.kind, self.settings)
 
     def _make_controller(self, i: int):
         spec = self.scenario.robots[i]
         neighbours = self.formation.neighbours(i)
-        common = {
-            "offset": spec.offset,
-            "index": i,
-            "safety_radius": spec.safety_radius,
-            "n_obstacles": len(self.obstacles),
-            "n_robots": self.n_robots,
-        }
         neighbour_offsets = np.array([self.scenario.robots[j].offset for j in neighbours]).reshape(
             -1, 2
         )
-        if self.kind in ("orca", "orca_formation"):
-            return ORCAController(
-                self.model,
-                self.controller_settings(),
-                self.scenario.leader,
-                neighbours=neighbours,
-                neighbour_offsets=neighbour_offsets,
-                formation=self.kind == "orca_formation",
-                **common,
-            )
-        return VOMPCController(
+        return make_controller(
+            self.kind,
             self.model,
-            self.controller_settings(),
+            self.settings,
             self.scenario.leader,
+            offset=spec.offset,
+            index=i,
             neighbours=neighbours,
             neighbour_offsets=neighbour_offsets,
-            **common,
+            safety_radius=spec.safety_radius,
+            n_obstacles=len(self.obstacles),
+            n_robots=self.n_robots,
         )
 
     def reset(self) -> None:
@@ -351,10 +332,9 @@ class Simulation:
 
     def set_settings(self, settings: MPCSettings) -> None:
         """Change the MPC settings of every controller (the run continues)."""
-        if not isinstance(settings, MPCSettings):
-            raise ValueError("settings must be an MPCSettings")
+        settings = _settings(settings)
         for c in self.controllers:
-            c.reconfigure(mpc_without_vo_settings(settings) if self.kind == "mpc" else settings)
+            c.reconfigure(settings_for(self.kind, settings))
         if settings.dt != self.settings.dt:
             self._time_origin, self._steps_since_origin = self.t, 0
         self.settings = settings
@@ -363,13 +343,9 @@ class Simulation:
     def set_obstacles(self, obstacles: Obstacles) -> None:
         """Replace the obstacles at the current time (controllers grow slots if needed)."""
         if not isinstance(obstacles, Obstacles):
-            raise ValueError("obstacles must be an Obstacles")
+            raise InputError("obstacles", f"must be an Obstacles, got {checks.describe(obstacles)}")
         self.obstacles = obstacles
-        r = self.log.records
-        r["obstacle_positions"][-1] = obstacles.positions.copy()
-        r["obstacle_velocities"][-1] = obstacles.velocities.copy()
-        r["obstacle_radii"][-1] = obstacles.radii.copy()
-        self.log._cache = None
+        self.log.replace_obstacles(obstacles)
 
     # --------------------------------------------------------------- quantities
 
@@ -394,8 +370,9 @@ class Simulation:
         model = self.model
         pos = np.empty((n, N + 1, 2))
         vel = np.empty((n, N + 1, 2))
-        p_now = model.position(self.states)
-        v_now = model.world_velocity(self.states)
+        # the simulator's own states and plans: finite by construction, read unchecked
+        p_now = self.states[:, :2]
+        v_now = model.world_velocity(self.states, check=False)
         steps = np.arange(N + 1) * dt
         for i in range(n):
             plan = None
@@ -407,8 +384,8 @@ class Simulation:
                 pos[i] = p_now[i] + steps[:, None] * v_now[i]
                 vel[i] = v_now[i]
                 continue
-            p_plan = model.position(plan)
-            v_plan = model.world_velocity(plan)
+            p_plan = plan[:, :2]
+            v_plan = model.world_velocity(plan, check=False)
             pos[i, :N] = p_plan[1:]
             vel[i, :N] = v_plan[1:]
             pos[i, N] = p_plan[N] + dt * v_plan[N]
@@ -436,7 +413,7 @@ class Simulation:
             or len(results) != self.n_robots
             or not all(isinstance(r, StepResult) for r in results)
         ):
-            raise ValueError(f"results must hold one StepResult per robot ({self.n_robots})")
+            raise InputError("results", f"must hold one StepResult per robot ({self.n_robots})")
         self.results = results
         inputs = np.stack([r.input for r in results])
         self.log.append_step(results)
@@ -467,16 +444,12 @@ class Simulation:
         """Run for `duration` [s] (the scenario's by default) and return the log."""
         if duration is None:
             duration = self.scenario.duration
-        if isinstance(duration, bool) or not isinstance(duration, int | float | np.number):
-            raise ValueError(f"duration must be a number [s], got {duration!r}")
-        duration = float(duration)
-        if not (math.isfinite(duration) and duration > 0):
-            raise ValueError(f"duration must be positive and finite, got {duration!r}")
+        duration = checks.number(duration, "duration", "duration", positive=True)
         n_steps = round(duration / self.dt)
         if n_steps < 1:  # nothing would run, and the caller would read an empty log
-            raise ValueError(
-                f"duration must be at least half a control period ({self.dt / 2:g} s), "
-                f"got {duration!r}"
+            raise InputError(
+                "duration",
+                f"must be at least half a control period ({self.dt / 2:g} s), got {duration!r}",
             )
         iterator = range(n_steps)
         if progress:
@@ -486,6 +459,12 @@ class Simulation:
         for _ in iterator:
             self.make_step()
         return self.log
+
+
+def _settings(settings: object) -> MPCSettings:
+    if not isinstance(settings, MPCSettings):
+        raise InputError("settings", f"must be an MPCSettings, got {checks.describe(settings)}")
+    return settings
 
 
 def run_scenario(

@@ -101,3 +101,30 @@ def test_set_obstacles_is_recorded_through_the_log(scenario):
     arrays = simulation.log.arrays()
     np.testing.assert_array_equal(arrays["obstacle_positions"][-1], moved.positions)
     np.testing.assert_array_equal(arrays["obstacle_radii"][-1], moved.radii)
+
+
+@pytest.mark.parametrize("kind", ["vompc", "mpc"])
+def test_a_step_checks_its_arguments_once_and_runs_its_model_unchecked(scenario, kind):
+    """After the step's own check of `x0`, no model call inside it validates again."""
+    simulation = Simulation(scenario, kind)
+    simulation.make_step()  # a plan to shift, as in every later step
+    controller = simulation.controllers[0]
+    calls = []
+    model = controller.model
+    for name in ("validate_state", "validate_input"):
+        original = getattr(model, name)
+
+        def counted(*args, _original=original, _name=name, **kwargs):
+            calls.append(_name)
+            return _original(*args, **kwargs)
+
+        setattr(model, name, counted)
+    try:
+        result = controller.make_step(
+            simulation.states[0], simulation.t, simulation.obstacles, simulation.team_plan()
+        )
+    finally:
+        for name in ("validate_state", "validate_input"):
+            delattr(model, name)
+    assert result.fallback == "none"
+    assert calls == []

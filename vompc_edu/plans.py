@@ -229,9 +229,6 @@ def check_step_arguments(
     the rows are built for without further checks; `team` must hold `horizon + 1`
     predicted steps and every neighbour.
     """
-    x0 = model.validate_state(x0, "x0")
-    if x0.ndim != 1:
-        raise InputError("x0", f"must be one state of shape ({model.nx},), got {x0.shape}")
     x0 = checks.array(x0, "x0", (model.nx,))
     t = checks.number(t, "t", "magnitude")
     if obstacles is None:

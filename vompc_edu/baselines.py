@@ -31,7 +31,6 @@ import time
 
 import numpy as np
 
-from vompc_edu.geometry import oca_rows
 from vompc_edu.mpc import (
     HalfPlaneRows,
     Obstacles,
@@ -42,6 +41,7 @@ from vompc_edu.mpc import (
     check_controller_arguments,
     check_step_arguments,
 )
+from vompc_edu.rows import oca_rows_along, row_sources
 from vompc_edu.settings import MPCSettings
 
 __all__ = ["ORCA_TIME_HORIZON", "ORCAController", "mpc_without_vo_settings", "orca_velocity"]
@@ -330,42 +330,25 @@ class ORCAController:
         return v if speed <= self.max_speed else v * (self.max_speed / speed)
 
     def _rows(self, x0, obstacles: Obstacles, team: TeamPlan | None):
+        """The OCA rows at the current state, from VO-MPC's row sources (`vompc_edu.rows`).
+
+        ORCA's own VO horizon, and no passing angle (RVO2's rule).
+        """
         s = self.settings
-        p_a = self.model.position(x0)
-        v_a = self.model.world_velocity(x0)
-        pb, vb, radius, resp, sources = [], [], [], [], []
-        if s.avoid_obstacles and len(obstacles):
-            pb.append(obstacles.positions)
-            vb.append(obstacles.velocities)
-            radius.append(self.safety_radius + obstacles.radii)
-            resp.append(np.full(len(obstacles), s.obstacle_responsibility))
-            sources += [("obstacle", j) for j in range(len(obstacles))]
-        if s.avoid_robots and team is not None and team.n_robots > 1:
-            others = np.array([j for j in range(team.n_robots) if j != self.index])
-            pb.append(team.positions[others, 0])
-            vb.append(team.velocities[others, 0])
-            radius.append(self.safety_radius + team.radii[others])
-            resp.append(np.full(others.size, s.robot_responsibility))
-            sources += [("robot", int(j)) for j in others]
-        if not sources:
-            return None
-        p_b, v_b = np.concatenate(pb), np.concatenate(vb)
-        radius, resp = np.concatenate(radius), np.concatenate(resp)
-        tie = np.array(
-            [1.0 if kind == "obstacle" or j > self.index else -1.0 for kind, j in sources]
+        sources = row_sources(
+            obstacles,
+            team,
+            index=self.index,
+            safety_radius=self.safety_radius,
+            avoid_obstacles=s.avoid_obstacles,
+            avoid_robots=s.avoid_robots,
+            obstacle_responsibility=s.obstacle_responsibility,
+            robot_responsibility=s.robot_responsibility,
         )
         horizon = s.tau if self.time_horizon is None else self.time_horizon
-        rows = oca_rows(p_a[None], v_a[None], p_b, v_b, radius, horizon, s.dt, resp, tie=tie)
-        return {
-            "normals": rows.normals[None],
-            "offsets": rows.offsets[None],
-            "escape": rows.u[None],
-            "inside": rows.inside[None],
-            "v_rel": (v_a[None] - v_b)[None],
-            "p_rel": (p_b - p_a[None])[None],
-            "radius": radius,
-            "sources": tuple(sources),
-        }
+        p_a = self.model.position(x0)[None]
+        v_a = self.model.world_velocity(x0)[None]
+        return oca_rows_along(p_a, v_a, obstacles, team, sources, tau=horizon, dt=s.dt)
 
     def select_velocity(self, v_pref: np.ndarray, normals: np.ndarray, offsets: np.ndarray):
         """The velocity [m/s] the rows `normals @ v <= offsets` allow, by `self.selection`.

@@ -28,9 +28,16 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from vompc_edu.backends import QPSolution, QPSolver, available_solvers, make_solver
-from vompc_edu.geometry import MAX_MAGNITUDE, MIN_SCALE, HalfPlane, oca_rows
+from vompc_edu.geometry import MAX_MAGNITUDE, MIN_SCALE, HalfPlane
 from vompc_edu.models import RobotModel
 from vompc_edu.qp import OUTPUTS, QPStructure, QuadraticProgram, StageData
+from vompc_edu.rows import (
+    RowSources,
+    disc_centres,
+    oca_rows_along,
+    row_sources,
+    separation_rows,
+)
 from vompc_edu.settings import MPCSettings
 
 __all__ = [
@@ -48,19 +55,6 @@ LINE_SEARCH_STEPS = (1.0, 0.5, 0.25, 0.125)
 FALLBACK_KINDS = ("none", "backend", "shifted_plan", "brake")
 """What a step's input came from: the chosen solver, another solver, the previous plan
 shifted by one step, or the model's braking input."""
-
-
-def buf_steps0(n: int) -> np.ndarray:
-    """`0, 1, ..., n-1` as floats (cached)."""
-    out = _STEPS.get(n)
-    if out is None:
-        out = _STEPS[n] = np.arange(n, dtype=float)
-        out.setflags(write=False)
-    return out
-
-
-_STEPS: dict[int, np.ndarray] = {}
-_NO_ROBOTS = np.zeros(0, dtype=int)
 
 
 def _as_array(value, shape: tuple[int | None, ...], name: str) -> np.ndarray:
@@ -567,84 +561,28 @@ class VOMPCController:
         other disc's body radius plus this robot's safety radius).
         """
         s = self.settings
-        N, dt = s.horizon, s.dt
-        n_obs, others = self._row_sources(obstacles, team)
-        used = n_obs + others.size
-        centres = np.empty((N, used, 2))
-        radius = np.empty(used)
-        if n_obs:
-            lead = dt * buf_steps0(N + 1)[1:]
-            centres[:, :n_obs] = (
-                obstacles.positions[None] + lead[:, None, None] * (obstacles.velocities[None])
-            )
-            radius[:n_obs] = obstacles.radii
-        if others.size:
-            centres[:, n_obs:] = team.positions[others, 1 : N + 1].transpose(1, 0, 2)
-            radius[n_obs:] = team.radii[others]
-        radius += self.safety_radius
-        return centres, radius
-
-    def _disc_centres_now(self, obstacles: Obstacles, team: TeamPlan | None, used: int):
-        """`(M, 2)` centres [m] of the sources at the step's time (as `separation_discs`)."""
-        n_obs = len(obstacles) if self.settings.avoid_obstacles else 0
-        out = np.empty((used, 2))
-        out[:n_obs] = obstacles.positions[:n_obs]
-        if used > n_obs:
-            out[n_obs:] = team.positions[self._others(team.n_robots), 0]
-        return out
+        src = self._row_sources(obstacles, team)
+        centres = disc_centres(obstacles, team, src, s.horizon + 1, s.dt)[1:]
+        return centres, src.radius
 
     def _separation_rows(self, G, h, first, used, Xg, x_next, obstacles, team) -> None:
-        r"""Rows `first..N-1`: each source's disc, linearised at the guessed position.
-
-        The separation $\|p_{k+1} - o_{k+1}\| \ge r$ is replaced by its tangent half-plane
-        at the guess $\bar p_{k+1}$: $n^T p_{k+1} \ge n^T o_{k+1} + r$ with
-        $n = (\bar p_{k+1} - o_{k+1}) / \|\bar p_{k+1} - o_{k+1}\|$, a convex inner
-        approximation of the outside of the disc, exact at the guess (`separation_discs`).
-        """
-        centres, radius = self.separation_discs(obstacles, team)
-        o = centres[first:]
-        d = x_next[first:, None, :2] - o
-        # Between two samples the relative position moves along a straight chord; one that
-        # ends on the circle of radius r' dips to sqrt(r'^2 - (L/2)^2) from the centre, L
-        # its length across the line of sight. With r'^2 = r^2 + (L/2)^2 (L from the
-        # guess) the rows hold between the samples too.
-        now = self._disc_centres_now(obstacles, team, used)
-        previous = np.concatenate([now[None], centres[:-1]])[first:]
-        move = d - (Xg[first:, None, :2] - previous)
-        dist0 = np.sqrt(np.sum(d * d, axis=-1))
-        along = np.sum(move * d, axis=-1) / np.where(dist0 > MIN_SCALE, dist0, 1.0)
-        across = np.maximum(np.sum(move * move, axis=-1) - along * along, 0.0)
-        radius = np.sqrt(radius[None] ** 2 + 0.25 * across)
-        dist = np.sqrt(np.sum(d * d, axis=-1))
-        tiny = dist < MIN_SCALE
-        dist[tiny] = 1.0
-        n = d / dist[..., None]
-        n[tiny] = (1.0, 0.0)  # a guess on the centre: any direction is a tangent
-        point = o + radius[..., None] * n  # the tangent point on the inflated circle
-        a = self.settings.passing_angle
-        # a disc closing in along the line of sight (head on, or from behind faster than the
-        # robot) gives the plain tangent no first-order reason to step aside: those rows are
-        # turned clockwise about the tangent point, as the OCA rows are turned to pass on the
-        # right; rows of a crossing disc stay tangents
-        closing = (along < 0.0) & (across < 0.25 * along * along)
-        if a > 0 and np.any(closing):
-            c, sn = math.cos(a), math.sin(a)
-            turned = np.stack(
-                [c * n[..., 0] + sn * n[..., 1], -sn * n[..., 0] + c * n[..., 1]], axis=-1
-            )
-            n = np.where(closing[..., None], turned, n)
-        G[first:, :used, :] = 0.0
-        G[first:, :used, :2] = -n
-        h[first:, :used] = -np.einsum("kmi,kmi->km", n, point)
+        """Rows `first..N-1`: each source's disc linearised at the guess (`separation_rows`)."""
+        s = self.settings
+        separation_rows(
+            first,
+            Xg[:, :2],
+            x_next[:, :2],
+            obstacles,
+            team,
+            self._row_sources(obstacles, team),
+            G,
+            h,
+            dt=s.dt,
+            passing_angle=s.passing_angle,
+        )
 
     def _sources(self, obstacles: Obstacles, team: TeamPlan | None) -> list[tuple[str, int]]:
-        s = self.settings
-        out = []
-        if s.avoid_obstacles:
-            out += [("obstacle", j) for j in range(len(obstacles))]
-        if s.avoid_robots and team is not None:
-            out += [("robot", j) for j in range(team.n_robots) if j != self.index]
-        return out
+        return list(self._row_sources(obstacles, team).sources)
 
     def oca_rows_along(self, guess: np.ndarray, obstacles: Obstacles, team: TeamPlan | None):
         """The OCA rows of a step, `(N, used)`, from guessed states (eq. 13 along the horizon).
@@ -654,77 +592,50 @@ class VOMPCController:
         velocity, robots from their broadcast plans), turned by `passing_angle`. Returns
         `None` without sources, else a mapping with `normals (N, M, 2)`, `offsets (N, M)`
         (the rows `normal @ v <= offset` on the world velocity of state `k + 1`), `escape`,
-        `inside`, `v_rel`, `p_rel`, `radius (M,)` and `sources`.
+        `inside`, `v_rel`, `p_rel`, `radius (M,)` and `sources`
+        (`vompc_edu.rows.oca_rows_along`, one compiled call).
         """
         Xg = np.asarray(guess, dtype=float)
         s = self.settings
-        N, dt = s.horizon, s.dt
-        n_obs, others = self._row_sources(obstacles, team)
-        n_rob = others.size
-        used = n_obs + n_rob
-        if not used:
+        src = self._row_sources(obstacles, team)
+        if not src.count:
             return None
-        p_a = Xg[:, None, :2]
-        v_a = self.model.world_velocity(Xg, check=False)[:, None, :]
-        p_b = np.empty((N, used, 2))
-        v_b = np.empty((N, used, 2))
-        radius = np.empty(used)
-        resp = np.empty(used)
-        if n_obs:
-            lead = dt * buf_steps0(N)
-            np.multiply(lead[:, None, None], obstacles.velocities[None], out=p_b[:, :n_obs])
-            p_b[:, :n_obs] += obstacles.positions[None]
-            v_b[:, :n_obs] = obstacles.velocities[None]
-            radius[:n_obs] = obstacles.radii
-            resp[:n_obs] = s.obstacle_responsibility
-        if n_rob:
-            p_b[:, n_obs:] = team.positions[others, :N].transpose(1, 0, 2)
-            v_b[:, n_obs:] = team.velocities[others, :N].transpose(1, 0, 2)
-            radius[n_obs:] = team.radii[others]
-            resp[n_obs:] = s.robot_responsibility
-        radius += self.safety_radius
-        tie = np.ones(used)
-        if n_rob:  # opposite for the two robots of a pair: coincident ones part, not drift
-            tie[n_obs:] = np.where(others > self.index, 1.0, -1.0)
-        rows = oca_rows(p_a, v_a, p_b, v_b, radius, s.tau, dt, resp, tie=tie, validate=False)
-        normals, offsets = rows.normals, rows.offsets
-        if s.passing_angle > 0:
-            # turn each line counterclockwise about its boundary point v_a + r u
-            c, sn = math.cos(s.passing_angle), math.sin(s.passing_angle)
-            turned = np.empty_like(normals)
-            turned[..., 0] = c * normals[..., 0] - sn * normals[..., 1]
-            turned[..., 1] = sn * normals[..., 0] + c * normals[..., 1]
-            point = v_a + resp[None, :, None] * rows.u
-            normals, offsets = turned, np.einsum("kmi,kmi->km", turned, point)
-        sources = [("obstacle", j) for j in range(n_obs)]
-        if n_rob:
-            sources += [("robot", int(j)) for j in others]
-        return {
-            "normals": normals,
-            "offsets": offsets,
-            "escape": rows.u,
-            "inside": rows.inside,
-            "v_rel": v_a - v_b,
-            "p_rel": p_b - p_a,
-            "radius": radius,
-            "sources": tuple(sources),
-        }
+        v_a = self.model.world_velocity(Xg, check=False)
+        return oca_rows_along(
+            Xg[:, :2],
+            v_a,
+            obstacles,
+            team,
+            src,
+            tau=s.tau,
+            dt=s.dt,
+            passing_angle=s.passing_angle,
+        )
 
-    def _row_sources(self, obstacles: Obstacles, team: TeamPlan | None):
-        """`(obstacles with rows, indices (k,) of the other robots with rows)`."""
+    def _row_sources(self, obstacles: Obstacles, team: TeamPlan | None) -> RowSources:
+        """The step's `RowSources` (reused while the discs' count and radii stay)."""
         s = self.settings
-        n_obs = len(obstacles) if s.avoid_obstacles else 0
-        if s.avoid_robots and team is not None and team.n_robots > 1:
-            return n_obs, self._others(team.n_robots)
-        return n_obs, _NO_ROBOTS
-
-    def _others(self, n_robots: int) -> np.ndarray:
-        if getattr(self, "_others_key", None) != n_robots:
-            self._others_cache = np.array(
-                [j for j in range(n_robots) if j != self.index], dtype=int
+        key = (
+            obstacles.radii.tobytes() if s.avoid_obstacles else b"",
+            None if team is None or not s.avoid_robots else team.radii.tobytes(),
+            s.avoid_obstacles,
+            s.avoid_robots,
+            s.obstacle_responsibility,
+            s.robot_responsibility,
+        )
+        if getattr(self, "_sources_key", None) != key:
+            self._sources_cache = row_sources(
+                obstacles,
+                team,
+                index=self.index,
+                safety_radius=self.safety_radius,
+                avoid_obstacles=s.avoid_obstacles,
+                avoid_robots=s.avoid_robots,
+                obstacle_responsibility=s.obstacle_responsibility,
+                robot_responsibility=s.robot_responsibility,
             )
-            self._others_key = n_robots
-        return self._others_cache
+            self._sources_key = key
+        return self._sources_cache
 
     # ---------------------------------------------------------------------- solve
 

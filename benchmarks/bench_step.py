@@ -51,6 +51,7 @@ from benchmarks.problems import (  # noqa: E402
     record_instants,
 )
 from benchmarks.timing import fmt_time, markdown_table, paired_ratio, round_robin  # noqa: E402
+from vompc_edu.settings import MPCSettings  # noqa: E402
 
 TOL_TIGHT = 1e-3
 """Agreement tolerance on the first input [N] (0.024 % of the 4.2 N bound). The cost is
@@ -64,14 +65,35 @@ TOL_OSQP = TOL_TIGHT
 OSQP_DEFAULTS = {"eps_abs": 1e-3, "eps_rel": 1e-3, "max_iter": 4000, "polish": False}
 """OSQP's own default settings, for the 'as shipped' CasADi variant."""
 
+ONE_QP = {"max_iterations": 1, "guess": "shifted", "vo_steps": 20}
+"""The step every path solves: one QP, linearised at the previous plan shifted, OCA rows
+(eq. 13) on every horizon step, as the peers state it. The library's default iterates
+(`CONVERGED`); its cost per robot-step is a target of its own."""
+
+CONVERGED = {k: getattr(MPCSettings(), k) for k in ONE_QP}
+"""The library's default: successive linearisation with line search, rows frozen."""
+
 TARGETS = (
-    ("cvxpy Parameters", "vompc cvxpy/auto", 10.0),
-    ("CasADi qpsol (osqp)", "CasADi qpsol (osqp)", 2.0),
-    ("CasADi nlpsol (ipopt)", "CasADi nlpsol (ipopt)", 15.0),
+    ("cvxpy Parameters", "vompc cvxpy/auto", 20.0),
+    ("CasADi qpsol (piqp)", "CasADi qpsol (piqp)", 3.0),
+    ("CasADi nlpsol (ipopt)", "CasADi nlpsol (ipopt)", 25.0),
 )
 """(what, path name, required speed-up of the fast path) of the step targets."""
 
+FLOOR_FACTOR = 1.5
+"""make_step (one QP) may cost at most this many times the DAQP solve alone (CPU medians)."""
+
+TEAM_ROBOTS = 30
+TEAM_PER_ROBOT = 1.5e-3
+"""A team step of `TEAM_ROBOTS` robots may cost at most this CPU time per robot [s]."""
+
+ONE_QP_BEFORE = 6.6
+"""CPU median of the one-QP `make_step` before its compiled kernels, in units of the DAQP
+floor of the same run (2.0 ms against 0.30 ms, commit 5fde3eb, the machine of
+docs/benchmarks.md): the converged default may cost at most this many floors."""
+
 FAST = "vompc direct/auto"
+CONVERGED_NAME = "vompc direct/auto, converged default"
 
 
 def _with(path, **attrs):
@@ -84,6 +106,11 @@ def step_paths(quick: bool, casadi: bool = True) -> list:
     """The paths of the step section (fewer solver variants with `quick`)."""
     paths = [
         _with(LibraryPath("direct", "auto"), tolerance=TOL_TIGHT),
+        _with(
+            LibraryPath("direct", "auto", label=CONVERGED_NAME, changes=CONVERGED),
+            tolerance=math.inf,
+            group="converged",
+        ),
         _with(LibraryPath("direct", "piqp"), tolerance=TOL_TIGHT),
         _with(LibraryPath("direct", "osqp"), tolerance=TOL_OSQP, every=3 if quick else 2),
         _with(LibraryPath("cvxpy", "auto"), tolerance=TOL_TIGHT),
@@ -126,7 +153,7 @@ def _resolve_names(paths) -> None:
     """Name `auto` paths after the solver the library picked."""
     for p in paths:
         solver = getattr(p, "solver", None)
-        if solver == "auto" and hasattr(p, "controllers"):
+        if solver == "auto" and hasattr(p, "controllers") and p.group != "converged":
             p.resolved = p.controllers[0].solver.name
             p.name = p.name + f" ({p.resolved})"
 
@@ -229,7 +256,7 @@ def format_paths(summary: dict) -> str:
     order = sorted(
         summary["rows"].items(),
         key=lambda kv: (
-            {"library": 0, "peer": 1, "floor": 2, "split": 3}[kv[1]["group"]],
+            {"library": 0, "converged": 1, "peer": 2, "floor": 3, "split": 4}[kv[1]["group"]],
             kv[1]["median"] if math.isfinite(kv[1]["median"]) else 1e9,
         ),
     )
@@ -237,6 +264,9 @@ def format_paths(summary: dict) -> str:
         if r["group"] == "split":
             continue
         fail = f", {r['failures']} failed" if r["failures"] else ""
+        agrees = f"{'yes' if r['agrees'] else 'NO'} ({r['tolerance']:.0e}){fail}"
+        if r["group"] == "converged":
+            agrees = "another problem (iterated)" + fail
         out.append(
             [
                 name,
@@ -247,7 +277,7 @@ def format_paths(summary: dict) -> str:
                 fmt_time(r["cpu_median"]),
                 f"{r['cpu_ratio']:.1f}",
                 f"{r['agreement']:.1e}",
-                f"{'yes' if r['agrees'] else 'NO'} ({r['tolerance']:.0e}){fail}",
+                agrees,
             ]
         )
     text = markdown_table(header, out)
@@ -320,7 +350,7 @@ def step_section(quick: bool, reps: int | None = None) -> dict:
     steps = range(40, 56, 5) if quick else range(40, 56)
     reps = reps or (2 if quick else 5)
     t0 = time.perf_counter()
-    sim, instants = record_instants(paper_scenario(), steps)
+    sim, instants = record_instants(paper_scenario(**ONE_QP), steps)
     attach_references(instants)
     casadi = casadi_available()
     paths = step_paths(quick, casadi)
@@ -330,60 +360,7 @@ def step_section(quick: bool, reps: int | None = None) -> dict:
     fast = next(p for p in paths if p.name.startswith(FAST))
     split = next(p for p in paths if p.group == "split")
     split_text, split_data = split_table(split, summary, fast.name, fast.results)
-    targets = []
-    for what, prefix, need in TARGETS:
-        name = next((n for n in summary["rows"] if n.startswith(prefix)), None)
-        if name is None:
-            targets.append(
-                {
-                    "versus": what,
-                    "path": None,
-                    "need": need,
-                    "ratio": math.nan,
-                    "paired": math.nan,
-                    "cpu_ratio": math.nan,
-                    "holds": None,
-                }
-            )
-            continue
-        r = summary["rows"][name]
-        f = summary["rows"][fast.name]
-        ratio = r["median"] / f["median"]
-        paired = paired_ratio(run["timings"][name], run["timings"][fast.name])
-        cpu = r["cpu_median"] / f["cpu_median"]
-        targets.append(
-            {
-                "versus": what,
-                "path": name,
-                "need": need,
-                "ratio": ratio,
-                "paired": paired,
-                "cpu_ratio": cpu,
-                "holds": bool(ratio >= need),
-                "peer_agrees": r["agrees"],
-            }
-        )
-    cvx = [
-        n
-        for n, r in summary["rows"].items()
-        if n.startswith("vompc cvxpy/") and r["agrees"] and n != targets[0]["path"]
-    ]
-    if cvx:
-        best = min(cvx, key=lambda n: summary["rows"][n]["median"])
-        r, f = summary["rows"][best], summary["rows"][fast.name]
-        targets.insert(
-            1,
-            {
-                "versus": f"fastest cvxpy variant ({best.removeprefix('vompc ')})",
-                "path": best,
-                "need": 10.0,
-                "ratio": r["median"] / f["median"],
-                "paired": paired_ratio(run["timings"][best], run["timings"][fast.name]),
-                "cpu_ratio": r["cpu_median"] / f["cpu_median"],
-                "holds": bool(r["median"] / f["median"] >= 10.0),
-                "peer_agrees": True,
-            },
-        )
+    targets = step_targets(summary, run["timings"], fast.name, quick)
     n_slack = sum(1 for i in instants if i.reference.slack_rows)
     n_active = sum(1 for i in instants if i.reference.active_rows and not i.reference.slack_rows)
     n_free = len(instants) - n_slack - n_active
@@ -411,7 +388,7 @@ def step_section(quick: bool, reps: int | None = None) -> dict:
             ),
             "### One robot's control step\n\n" + format_paths(summary),
             "### Where the fast path's time goes\n\n" + split_text,
-            "### Targets (ratio of medians, same run)\n\n" + format_targets(targets),
+            "### Targets (CPU medians, same run)\n\n" + format_targets(targets),
         ]
     )
     return {
@@ -437,23 +414,94 @@ def step_section(quick: bool, reps: int | None = None) -> dict:
     }
 
 
+def _speedup_target(summary, timings, fast_name, what, prefix, need) -> dict:
+    name = next((n for n in summary["rows"] if n.startswith(prefix)), None)
+    row = {"target": f"make_step >= {need:g}x faster than {what}", "need": f">= {need:g}x"}
+    if name is None:
+        return {**row, "measured": "not run", "holds": None}
+    r, f = summary["rows"][name], summary["rows"][fast_name]
+    cpu = r["cpu_median"] / f["cpu_median"]
+    paired = paired_ratio(timings[name], timings[fast_name])
+    note = "" if r["agrees"] else " (peer misses the reference)"
+    return {
+        **row,
+        "measured": f"{cpu:.1f}x (wall {r['median'] / f['median']:.1f}x, paired {paired:.1f}x)",
+        "value": cpu,
+        "holds": bool(cpu >= need),
+        "note": note,
+    }
+
+
+def team_step_cpu(n_robots: int, quick: bool) -> float:
+    """Median CPU time [s] of one whole team step of `n_robots` (default settings)."""
+    from benchmarks.problems import team_scenario
+    from vompc_edu.sim import Simulation
+
+    sc = team_scenario(n_robots)
+    sim = Simulation(sc)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        for _ in range(2):
+            sim.make_step()
+        cpus = []
+        for _ in range(3 if quick else 8):
+            c0 = time.process_time()
+            sim.make_step()
+            cpus.append(time.process_time() - c0)
+    return float(np.median(cpus))
+
+
+def step_targets(summary, timings, fast_name: str, quick: bool) -> list[dict]:
+    """Every target of the step section, needed against measured (CPU medians)."""
+    rows = summary["rows"]
+    fast, floor = rows[fast_name], rows["floor: DAQP solve only"]
+    ratio = fast["cpu_median"] / floor["cpu_median"]
+    out = [
+        {
+            "target": "make_step (one QP) within the DAQP solve alone",
+            "need": f"<= {FLOOR_FACTOR:g}x floor",
+            "measured": f"{ratio:.2f}x ({fmt_time(fast['cpu_median'])} against "
+            f"{fmt_time(floor['cpu_median'])})",
+            "value": ratio,
+            "holds": bool(ratio <= FLOOR_FACTOR),
+        }
+    ]
+    for what, prefix, need in TARGETS:
+        out.append(_speedup_target(summary, timings, fast_name, what, prefix, need))
+    conv = rows.get(CONVERGED_NAME)
+    if conv is not None:
+        floors = conv["cpu_median"] / floor["cpu_median"]
+        out.append(
+            {
+                "target": "converged default per robot-step, no more than the one-QP step "
+                "before the compiled kernels",
+                "need": f"<= {ONE_QP_BEFORE:g}x floor",
+                "measured": f"{floors:.2f}x floor ({fmt_time(conv['cpu_median'])}; "
+                f"{conv['cpu_median'] / fast['cpu_median']:.2f}x the one-QP make_step)",
+                "value": floors,
+                "holds": bool(floors <= ONE_QP_BEFORE),
+            }
+        )
+    team = team_step_cpu(TEAM_ROBOTS, quick) / TEAM_ROBOTS
+    out.append(
+        {
+            "target": f"team step of {TEAM_ROBOTS} robots (default settings), CPU per robot",
+            "need": f"<= {fmt_time(TEAM_PER_ROBOT)}",
+            "measured": fmt_time(team),
+            "value": team,
+            "holds": bool(team <= TEAM_PER_ROBOT),
+        }
+    )
+    return out
+
+
 def format_targets(targets) -> str:
-    """Target table."""
+    """Target table: needed and measured side by side."""
     rows = []
     for t in targets:
         holds = "n/a" if t["holds"] is None else ("holds" if t["holds"] else "DOES NOT HOLD")
-        note = "" if t.get("peer_agrees", True) else " (peer misses the reference)"
-        rows.append(
-            [
-                f"fast path vs {t['versus']}",
-                f">= {t['need']:g}x",
-                f"{t['ratio']:.1f}x",
-                f"{t['paired']:.1f}x",
-                f"{t['cpu_ratio']:.1f}x",
-                holds + note,
-            ]
-        )
-    return markdown_table(["target", "needed", "wall", "paired", "CPU", ""], rows)
+        rows.append([t["target"], t["need"], t["measured"], holds + t.get("note", "")])
+    return markdown_table(["target", "needed", "measured (CPU medians)", ""], rows)
 
 
 def dompc_section(quick: bool) -> dict:
@@ -466,6 +514,11 @@ def dompc_section(quick: bool) -> dict:
     attach_references(instants)
     paths = [
         _with(LibraryPath("direct", "auto"), tolerance=TOL_TIGHT),
+        _with(
+            LibraryPath("direct", "auto", label=CONVERGED_NAME, changes=CONVERGED),
+            tolerance=math.inf,
+            group="converged",
+        ),
         _with(LibraryPath("direct", "piqp"), tolerance=TOL_TIGHT),
         _with(LibraryPath("cvxpy", "auto"), tolerance=TOL_TIGHT),
         _with(DoMPCPeer(), tolerance=TOL_TIGHT),

@@ -169,8 +169,12 @@ class LibraryPath(Path):
 
     group = "library"
 
-    def __init__(self, backend: str, solver: str, label: str | None = None) -> None:
+    def __init__(
+        self, backend: str, solver: str, label: str | None = None, changes: dict | None = None
+    ) -> None:
         self.backend, self.solver = backend, solver
+        self.changes = dict(changes or {})
+        """Settings changed from the recorded run's (e.g. another iteration scheme)."""
         self.name = label or f"vompc {backend}/{solver}"
         form = {"direct": {"daqp": "condensed"}, "cvxpy": {}}.get(backend, {}).get(solver)
         what = "guess, linearise, VO rows, assemble, solve, checks (make_step)"
@@ -181,7 +185,9 @@ class LibraryPath(Path):
 
     def setup(self, sim: Simulation) -> None:
         """Controllers built as `Simulation` builds them, on this backend and solver."""
-        settings = sim.settings.with_changes(backend=self.backend, solver=self.solver)
+        settings = sim.settings.with_changes(
+            backend=self.backend, solver=self.solver, **self.changes
+        )
         self.sim = Simulation(sim.scenario, settings=settings)
         self.controllers = self.sim.controllers
 

@@ -21,7 +21,7 @@ if _ROOT not in sys.path:
     sys.path.insert(0, _ROOT)
 
 from benchmarks.bench_accuracy import closed_loop_cost  # noqa: E402
-from benchmarks.bench_step import TOL_TIGHT, run_paths, summarise  # noqa: E402
+from benchmarks.bench_step import ONE_QP, TOL_TIGHT, run_paths, summarise  # noqa: E402
 from benchmarks.peers import (  # noqa: E402
     CasadiPeer,
     CvxpyRebuilt,
@@ -47,8 +47,8 @@ HORIZON = 6
 
 @pytest.fixture(scope="module")
 def recorded():
-    """Scenario 2 at N = 6, two instants near the obstacles, all three robots."""
-    sim, instants = record_instants(paper_scenario(horizon=HORIZON), range(64, 66))
+    """Scenario 2 at N = 6 as the peers state it (one QP), two instants, all three robots."""
+    sim, instants = record_instants(paper_scenario(horizon=HORIZON, **ONE_QP), range(64, 66))
     attach_references(instants)
     return sim, instants
 

@@ -163,11 +163,8 @@ def mutation(draw, data):
     numbers = [
         (p, v)
         for p, v in inner
-        if (isinstance(v, int)
-        and not isinstance(v, bool)
-        and abs(v) < 2**63)
-        or (isinstance(v, float)
-        and math.isfinite(v))
+        if (isinstance(v, int) and not isinstance(v, bool) and abs(v) < 2**63)
+        or (isinstance(v, float) and math.isfinite(v))
     ]
     if kind == "derive" and numbers:
         path, value = draw(st.sampled_from(numbers))

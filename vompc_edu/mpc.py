@@ -26,6 +26,7 @@ from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+from numba import njit
 
 from vompc_edu.backends import QPSolution, QPSolver, available_solvers, make_solver
 from vompc_edu.geometry import MAX_MAGNITUDE, MIN_SCALE, HalfPlane
@@ -35,6 +36,7 @@ from vompc_edu.rows import (
     RowSources,
     disc_centres,
     oca_rows_along,
+    oca_stage_rows,
     row_sources,
     separation_rows,
 )
@@ -51,6 +53,79 @@ __all__ = [
 
 LINE_SEARCH_STEPS = (1.0, 0.5, 0.25, 0.125)
 """Step lengths the globalised iteration tries, longest first (`MPCSettings.line_search`)."""
+
+_NO_ROWS_3 = np.zeros((1, 0, 2))
+_NO_ROWS_2 = np.zeros((1, 0))
+_NO_RADII = np.zeros(0)
+
+
+@njit(cache=True, error_model="numpy")
+def _merit_kernel(
+    X,
+    v,
+    U,
+    ref,
+    targets,
+    reg,
+    w_position,
+    w_velocity,
+    w_terminal,
+    w_formation,
+    w_regularisation,
+    w_input,
+    w_slack,
+    w_slack_quadratic,
+    normals,
+    offsets,
+    first,
+    centres,
+    radius,
+    with_rows,
+):
+    """The sum of `VOMPCController._merit` on the rollout `X (N+1, nx)`, `v (N, 2)`."""
+    N, nx = v.shape[0], X.shape[1]
+    value = 0.0
+    for k in range(N):
+        x = X[k + 1]
+        dp = (x[0] - ref[k, 0]) ** 2 + (x[1] - ref[k, 1]) ** 2
+        dv = (v[k, 0] - ref[k, 2]) ** 2 + (v[k, 1] - ref[k, 3]) ** 2
+        term = w_position * dp + w_velocity * dv
+        value += w_terminal * term if k == N - 1 else term
+    formation = 0.0
+    for k in range(N):
+        for j in range(targets.shape[1]):
+            formation += (X[k + 1, 0] - targets[k, j, 0]) ** 2
+            formation += (X[k + 1, 1] - targets[k, j, 1]) ** 2
+    regular = 0.0
+    for k in range(N):
+        for i in range(nx):
+            regular += reg[i] * X[k + 1, i] * X[k + 1, i]
+    energy = 0.0
+    for k in range(U.shape[0]):
+        for i in range(U.shape[1]):
+            energy += U[k, i] * U[k, i]
+    value += w_formation * formation + w_regularisation * regular + w_input * energy
+    if with_rows:
+        linear = 0.0
+        square = 0.0
+        M = normals.shape[1]
+        for k in range(min(first, N)):
+            for m in range(M):
+                excess = normals[k, m, 0] * v[k, 0] + normals[k, m, 1] * v[k, 1] - offsets[k, m]
+                if excess > 0.0:
+                    linear += excess
+                    square += excess * excess
+        for k in range(first, N):
+            for m in range(radius.shape[0]):
+                gx = X[k + 1, 0] - centres[k, m, 0]
+                gy = X[k + 1, 1] - centres[k, m, 1]
+                excess = radius[m] - math.sqrt(gx * gx + gy * gy)
+                if excess > 0.0:
+                    linear += excess
+                    square += excess * excess
+        value += w_slack * linear + 0.5 * w_slack_quadratic * square
+    return value
+
 
 FALLBACK_KINDS = ("none", "backend", "shifted_plan", "brake")
 """What a step's input came from: the chosen solver, another solver, the previous plan
@@ -481,12 +556,13 @@ class VOMPCController:
         st = self.structure
         key = (st.horizon, st.slots, len(self.neighbours))
         if getattr(self, "_buffer_key", None) != key:
-            N, nx, M = st.horizon, st.nx, st.slots
-            C = np.zeros((N, OUTPUTS, nx))
-            C[:, 0, 0] = 1.0
-            C[:, 1, 1] = 1.0
+            N, nx, nu, M = st.horizon, st.nx, st.nu, st.slots
             self._buffer = {
-                "C": C,
+                "x_next": np.empty((N, nx)),
+                "A": np.empty((N, nx, nx)),
+                "B": np.empty((N, nx, nu)),
+                "c": np.empty((N, nx)),
+                "C": np.zeros((N, OUTPUTS, nx)),
                 "e": np.zeros((N, OUTPUTS)),
                 "reference": np.empty((N, OUTPUTS)),
                 "targets": np.zeros((N, len(self.neighbours), 2)),
@@ -498,56 +574,57 @@ class VOMPCController:
             self._buffer_key = key
         return self._buffer
 
-    def _stage(self, x0, t, Xg, Ug, obstacles: Obstacles, team: TeamPlan | None, rows=None):
+    def _stage(
+        self,
+        x0,
+        t,
+        Xg,
+        Ug,
+        obstacles: Obstacles,
+        team: TeamPlan | None,
+        rows=None,
+        references: bool = True,
+    ):
         """StageData of one linearisation; its arrays are work buffers (copy to keep).
 
         `rows` (from `oca_rows_along`) keeps a previous iteration's half-planes; without
-        them they are built at the guess `Xg`.
+        them they are built at the guess `Xg`. `references=False` keeps the references
+        and formation targets of the previous call (the same step's earlier iteration).
         """
         model, s = self.model, self.settings
         dt = s.dt
         buf = self._buffers()
-        x_next, A, B = model.step_with_jacobians(Xg, Ug, dt, self.substeps, check=False)
-        c = x_next - np.matmul(A, Xg[:, :, None])[:, :, 0] - np.matmul(B, Ug[:, :, None])[:, :, 0]
-        Jw = model.world_velocity_jacobian(x_next, check=False)
-        w_next = model.world_velocity(x_next, check=False)
-        C, e = buf["C"], buf["e"]
-        C[:, 2:, :] = Jw
-        e[:, 2:] = w_next - np.matmul(Jw, x_next[:, :, None])[:, :, 0]
-        times = t + dt * buf["steps"]
-        reference = buf["reference"]
-        reference[:, :2] = self.leader.position(times)
-        reference[:, :2] += self.offset
-        reference[:, 2:] = self.leader.velocity(times)
-        targets = buf["targets"]
-        if self.neighbours:
-            if team is None:
-                raise ValueError("a controller with neighbours needs the team's predictions")
-            targets[:] = team.positions[self._neighbour_index, 1:].transpose(1, 0, 2)
-            targets += self._formation_shift
+        Xg = np.ascontiguousarray(Xg, dtype=np.float64)
+        Ug = np.ascontiguousarray(Ug, dtype=np.float64)
+        x_next, A, B, c, C, e = (buf[k] for k in ("x_next", "A", "B", "c", "C", "e"))
+        model.linearise_into(Xg, Ug, dt, self.substeps or model.substeps, (x_next, A, B, c, C, e))
+        reference, targets = buf["reference"], buf["targets"]
+        if references:
+            times = t + dt * buf["steps"]
+            reference[:, :2] = self.leader.position(times)
+            reference[:, :2] += self.offset
+            reference[:, 2:] = self.leader.velocity(times)
+            if self.neighbours:
+                if team is None:
+                    raise ValueError("a controller with neighbours needs the team's predictions")
+                targets[:] = team.positions[self._neighbour_index, 1:].transpose(1, 0, 2)
+                targets += self._formation_shift
         G, h = buf["G"], buf["h"]
         t_vo = time.perf_counter()
         if rows is None:
             rows = self.oca_rows_along(Xg, obstacles, team)
-        self._vo_time = time.perf_counter() - t_vo
         used = 0 if rows is None else rows["normals"].shape[1]
         if used < buf.get("used", 0):  # sources removed since the last step: inert again
             G[:, used:] = 0.0
             h[:, used:] = 1.0
         buf["used"] = used
         if rows is not None:
-            normals = rows["normals"]
-            Gu = np.matmul(normals, Jw)
-            G[:, :used] = Gu
-            # n . (w(x̄) + J (x - x̄)) <= offset  ->  (n J) x <= offset - n . w(x̄) + (n J) x̄
-            h[:, :used] = (
-                rows["offsets"]
-                + np.matmul(Gu, x_next[:, :, None])[:, :, 0]
-                - np.matmul(normals, w_next[:, :, None])[:, :, 0]
-            )
             first = min(s.vo_steps, s.horizon)
+            # n . (w(x̄) + J (x - x̄)) <= offset  ->  (n J) x <= offset - n . e
+            oca_stage_rows(rows["normals"], rows["offsets"], C, e, first, G, h)
             if first < s.horizon:
                 self._separation_rows(G, h, first, used, Xg, x_next, obstacles, team)
+        self._vo_time = time.perf_counter() - t_vo
         stage = StageData(x0, A, B, c, C, e, reference, targets, G, h)
         return stage, rows
 
@@ -727,7 +804,7 @@ class VOMPCController:
                 break  # no time for another linearisation: keep the last iteration's plan
             t0 = time.perf_counter()
             keep = rows if iteration and s.freeze_rows else None
-            stage, rows = self._stage(x0, t, Xg, Ug, obstacles, team, keep)
+            stage, rows = self._stage(x0, t, Xg, Ug, obstacles, team, keep, not iteration)
             build_time += time.perf_counter() - t0
             vo_time += self._vo_time
             sol = self.solver.solve(stage, **budget())
@@ -829,6 +906,56 @@ class VOMPCController:
 
     def _merit(self, x0, U, stage: StageData, rows, discs) -> tuple[float, np.ndarray]:
         r"""Exact-penalty merit of the inputs `U`: `(value, states (N+1, nx))`.
+
+        The cost of `vompc_edu.settings` on the nonlinear rollout from `x0` (exact world
+        velocity), plus $\rho \sum e + \frac{\sigma}{2} \sum e^2$ over the excess
+        $e = \max(0, \cdot)$ of every avoidance row: the step's OCA half-planes on the
+        exact world velocity of steps `1..vo_steps`, and the exact separation
+        $r - \|p_k - o_k\|$ beyond. This is the function whose local minimum the
+        iterated QPs approach; the line search only accepts steps that lower it. One
+        compiled rollout (with the world velocities) and one compiled sum
+        (`_merit_numpy` is the same in numpy).
+        """
+        s, st = self.settings, self.structure
+        w, N = s.weights, s.horizon
+        U = np.ascontiguousarray(U, dtype=np.float64)
+        X = np.empty((N + 1, st.nx))
+        v = np.empty((N, 2))
+        if not self.model.rollout_into(x0, U, s.dt, self.substeps or self.model.substeps, X, v):
+            return math.inf, X
+        if rows is None:
+            normals, offsets, first = _NO_ROWS_3, _NO_ROWS_2, 0
+            centres, radius = _NO_ROWS_3, _NO_RADII
+        else:
+            normals, offsets = rows["normals"], rows["offsets"]
+            first = min(s.vo_steps, N)
+            centres, radius = discs if first < N else (_NO_ROWS_3, _NO_RADII)
+        value = _merit_kernel(
+            X,
+            v,
+            U,
+            stage.reference,
+            stage.neighbour_targets,
+            st.regularisation,
+            w.position,
+            w.velocity,
+            w.terminal,
+            w.formation,
+            w.regularisation,
+            w.input,
+            w.slack,
+            w.slack_quadratic,
+            normals,
+            offsets,
+            first,
+            centres,
+            radius,
+            rows is not None,
+        )
+        return value, X
+
+    def _merit_numpy(self, x0, U, stage: StageData, rows, discs) -> tuple[float, np.ndarray]:
+        r"""`_merit` in numpy: the oracle of its compiled form.
 
         The cost of `vompc_edu.settings` on the nonlinear rollout from `x0` (exact world
         velocity), plus $\rho \sum e + \frac{\sigma}{2} \sum e^2$ over the excess
@@ -940,7 +1067,7 @@ class VOMPCController:
                 0,
             )
         used = rows["normals"].shape[1]
-        w = self.model.world_velocity(X[1:])
+        w = self.model.world_velocity(X[1:], check=False)
         violation = np.einsum("kmi,ki->km", rows["normals"], w) - rows["offsets"]
         return HalfPlaneRows(
             normals=rows["normals"],

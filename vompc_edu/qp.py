@@ -37,10 +37,12 @@ subject to $G z \le h$, $A z = b$, $lb \le z \le ub$.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
+from numba import njit
 
 from vompc_edu.settings import CostWeights
 
@@ -210,7 +212,25 @@ class _TrackingTargets:
         self.weights.setflags(write=False)
 
     def __call__(self, stage: StageData) -> tuple[np.ndarray, np.ndarray, float]:
-        """`(W (N,4), t (N,4), const)` for one step."""
+        """`(W (N,4), t (N,4), const)` for one step (`t` is a buffer of this object)."""
+        if self.w_f <= 0:
+            return self.weights, stage.reference, 0.0
+        if not hasattr(self, "_target"):
+            self._target = np.empty_like(stage.reference)
+        const = _targets_kernel(
+            stage.reference,
+            stage.neighbour_targets,
+            self.share_r[:, 0],
+            self.share_q[:, 0],
+            self.w_p,
+            self.total,
+            self.w_f,
+            self._target,
+        )
+        return self.weights, self._target, const
+
+    def numpy(self, stage: StageData) -> tuple[np.ndarray, np.ndarray, float]:
+        """`__call__` in numpy: the oracle of its compiled form."""
         if self.w_f <= 0:
             return self.weights, stage.reference, 0.0
         ref = stage.reference
@@ -223,6 +243,24 @@ class _TrackingTargets:
             - self.total @ np.einsum("ki,ki->k", target[:, :2], target[:, :2])
         )
         return self.weights, target, const
+
+
+@njit(cache=True, error_model="numpy")
+def _targets_kernel(ref, q, share_r, share_q, w_p, total, w_f, target):
+    """`_TrackingTargets` of one step into `target (N, 4)`; returns the constant."""
+    const = 0.0
+    for k in range(ref.shape[0]):
+        for i in range(2):
+            qs = 0.0
+            for j in range(q.shape[1]):
+                qs += q[k, j, i]
+                const += w_f * q[k, j, i] * q[k, j, i]
+            t = share_r[k] * ref[k, i] + share_q[k] * qs
+            target[k, i] = t
+            const += w_p[k] * ref[k, i] * ref[k, i] - total[k] * t * t
+        target[k, 2] = ref[k, 2]
+        target[k, 3] = ref[k, 3]
+    return const
 
 
 def _sum_is_finite(*arrays) -> bool:
@@ -254,6 +292,8 @@ class QuadraticProgram:
     constant: float = 0.0
     form: str = "sparse"
     layout: dict[str, slice] = field(default_factory=dict)
+    finite: bool | None = None
+    """Whether every entry is finite, when the assembler already knows (else tested)."""
 
     @property
     def n(self) -> int:
@@ -282,6 +322,8 @@ class QuadraticProgram:
         Tested on sums, which a NaN or inf entry makes non-finite; finite entries above
         about 1e307 could overflow a sum and be reported too, which no QP here contains.
         """
+        if self.finite is not None:
+            return self.finite
         if not _sum_is_finite(self.P, self.q, self.G, self.h, self.A, self.b):
             return False
         return not (np.isnan(self.lb.sum()) or np.isnan(self.ub.sum()))
@@ -418,6 +460,112 @@ class SparseAssembler:
         return X, z[self.layout["u"]].reshape(st.horizon, st.nu), z[self.layout["s"]].copy()
 
 
+@njit(cache=True, error_model="numpy")
+def _condensed_kernel(
+    x0,
+    A,
+    B,
+    c,
+    C,
+    e,
+    W,
+    target,
+    reg_idx,
+    reg_w,
+    input_diag,
+    M,
+    T,
+    R,
+    gram,
+    P,
+    q,
+    G_rows,
+    h_rows,
+    G,
+    h,
+):
+    """`CondensedAssembler.assemble` in one pass (the math of its numpy form).
+
+    Uses causality: `T[k]` is zero beyond column `1 + nu (k + 1)`, so every product runs
+    over the inputs that can reach step `k` only. Returns `gram[0, 0]`, the cost's constant,
+    and whether every entry written is finite.
+    """
+    N, nx, nu = B.shape[0], B.shape[1], B.shape[2]
+    nU = N * nu
+    nreg = reg_idx.shape[0]
+    for a in range(1 + nU):
+        for b in range(a, 1 + nU):
+            gram[a, b] = 0.0
+    for k in range(N):
+        L = 1 + nu * (k + 1)
+        if k == 0:
+            for i in range(nx):
+                acc = c[0, i]
+                for j in range(nx):
+                    acc += A[0, i, j] * x0[j]
+                T[0, i, 0] = acc
+        else:
+            prev = L - nu
+            for i in range(nx):
+                for col in range(prev):
+                    acc = 0.0
+                    for j in range(nx):
+                        acc += A[k, i, j] * T[k - 1, j, col]
+                    T[k, i, col] = acc
+                T[k, i, 0] += c[k, i]
+        for i in range(nx):
+            for j in range(nu):
+                T[k, i, L - nu + j] = B[k, i, j]
+        # weighted residual rows of the cost (outputs, then regularised states) into R
+        for r in range(4 + nreg):
+            rr = k * (4 + nreg) + r
+            if r < 4:
+                for col in range(L):
+                    acc = 0.0
+                    for j in range(nx):
+                        acc += C[k, r, j] * T[k, j, col]
+                    R[rr, col] = acc
+                R[rr, 0] += e[k, r] - target[k, r]
+                w = W[k, r]
+            else:
+                for col in range(L):
+                    R[rr, col] = T[k, reg_idx[r - 4], col]
+                w = reg_w[r - 4]
+            for a in range(L):
+                wa = w * R[rr, a]
+                if wa != 0.0:
+                    for b in range(a, L):
+                        gram[a, b] += wa * R[rr, b]
+        for m in range(M):
+            rr = k * M + m
+            for col in range(L):
+                acc = 0.0
+                for j in range(nx):
+                    acc += G[k, m, j] * T[k, j, col]
+                if col == 0:
+                    h_rows[rr] = h[k, m] - acc
+                else:
+                    G_rows[rr, col - 1] = acc
+    for a in range(nU):
+        q[a] = 2.0 * gram[0, a + 1]
+        for b in range(a, nU):
+            v = 2.0 * gram[a + 1, b + 1]
+            P[a, b] = v
+            P[b, a] = v
+        P[a, a] += input_diag
+    # one finiteness test of everything written: a NaN or inf makes the sum non-finite
+    total = gram[0, 0]
+    for a in range(nU):
+        total += q[a]
+        for b in range(nU):
+            total += P[a, b]
+    for r in range(G_rows.shape[0]):
+        total += h_rows[r]
+        for col in range(nU):
+            total += G_rows[r, col]
+    return gram[0, 0], math.isfinite(total)
+
+
 class CondensedAssembler:
     r"""The condensed form: states eliminated, $w = (\tau_0..\tau_{N-1}, s)$, dense matrices.
 
@@ -454,6 +602,12 @@ class CondensedAssembler:
         self._q[nU:] = st.weights.slack
         self._G = np.zeros((N * M, self.n))
         self._G[np.arange(N * M), nU + st.slack_columns()] = -1.0
+        self._h = np.zeros(N * M)
+        n_rows = N * (OUTPUTS + self._reg_idx.size)
+        self._R = np.zeros((n_rows, 1 + nU))
+        """Weighted residual rows of the cost over `[1; U]` (zero beyond causality)."""
+        self._gram = np.zeros((1 + nU, 1 + nU))
+        """Upper triangle of `R^T diag(w) R`: constant, gradient and Hessian together."""
         self.lb = np.concatenate([np.tile(-st.input_bound, N), np.zeros(nS)])
         self.ub = np.concatenate([np.tile(st.input_bound, N), np.full(nS, np.inf)])
 
@@ -473,7 +627,54 @@ class CondensedAssembler:
         return T
 
     def assemble(self, stage: StageData) -> QuadraticProgram:
-        """Propagate, then form the dense Hessian, gradient and OCA rows."""
+        """Propagate, then form the dense Hessian, gradient and OCA rows (one compiled call).
+
+        The matrices are the assembler's buffers, rewritten by the next call.
+        """
+        W, t, const = self._targets(stage)
+        gram00, finite = _condensed_kernel(
+            stage.x0,
+            stage.A,
+            stage.B,
+            stage.c,
+            stage.C,
+            stage.e,
+            W,
+            t,
+            self._reg_idx,
+            self._reg_w[: self._reg_idx.size],
+            self._input_diag,
+            self.structure.slots,
+            self._T,
+            self._R,
+            self._gram,
+            self._P,
+            self._q,
+            self._G,
+            self._h,
+            stage.G,
+            stage.h,
+        )
+        return QuadraticProgram(
+            self._P,
+            self._q,
+            self._G,
+            self._h,
+            None,
+            None,
+            self.lb,
+            self.ub,
+            const + gram00,
+            self.form,
+            self.layout,
+            finite=finite,
+        )
+
+    def assemble_numpy(self, stage: StageData) -> QuadraticProgram:
+        """`assemble` in numpy: propagate, then form the dense Hessian, gradient and OCA rows.
+
+        The oracle of the compiled `assemble`; its arrays are fresh (not the buffers).
+        """
         st = self.structure
         N, M, nU = st.horizon, st.slots, st.n_inputs
         W, t, const = self._targets(stage)
@@ -488,14 +689,14 @@ class CondensedAssembler:
         R = np.concatenate(rows) if len(rows) > 1 else rows[0]
         w = np.concatenate(weights) if len(weights) > 1 else weights[0]
         gram = R.T @ (w[:, None] * R)
-        P = self._P
+        P = self._P.copy()
         P[:nU, :nU] = 2.0 * gram[1:, 1:]
         P[np.arange(nU), np.arange(nU)] += self._input_diag
-        q = self._q
+        q = self._q.copy()
         q[:nU] = 2.0 * gram[0, 1:]
         const += float(gram[0, 0])
         GT = np.matmul(stage.G, T)
-        G = self._G
+        G = self._G.copy()
         G[:, :nU] = GT[:, :, 1:].reshape(N * M, nU)
         h = stage.h.reshape(-1) - GT[:, :, 0].reshape(-1)
         return QuadraticProgram(

@@ -35,6 +35,8 @@ __all__ = [
     "RowSources",
     "oca_rows_along",
     "oca_rows_along_numpy",
+    "oca_stage_rows",
+    "oca_stage_rows_numpy",
     "row_sources",
     "separation_rows",
     "separation_rows_numpy",
@@ -346,6 +348,37 @@ def oca_rows_along_numpy(
         "radius": sources.radius,
         "sources": sources.sources,
     }
+
+
+@_jit
+def _oca_stage_kernel(normals, offsets, C, e, first, G, h):
+    K = min(first, normals.shape[0])
+    M = normals.shape[1]
+    nx = G.shape[2]
+    for k in range(K):
+        for m in range(M):
+            n0 = normals[k, m, 0]
+            n1 = normals[k, m, 1]
+            for j in range(nx):
+                G[k, m, j] = n0 * C[k, 2, j] + n1 * C[k, 3, j]
+            h[k, m] = offsets[k, m] - (n0 * e[k, 2] + n1 * e[k, 3])
+
+
+def oca_stage_rows(normals, offsets, C, e, first: int, G, h) -> None:
+    r"""The OCA rows of steps `0..first-1` as rows on the states, into `G`, `h` in place.
+
+    A row $n^T w_{k+1} \le o$ on the world velocity, linearised by the output map
+    $w_{k+1} \approx J_k x_{k+1} + e_k$ (rows 2-3 of `C (N, 4, nx)` and `e (N, 4)`),
+    becomes $(n^T J_k) x_{k+1} \le o - n^T e_k$.
+    """
+    _oca_stage_kernel(normals, offsets, C, e, int(first), G, h)
+
+
+def oca_stage_rows_numpy(normals, offsets, C, e, first: int, G, h) -> None:
+    """`oca_stage_rows` in numpy: the oracle of the kernel."""
+    K, M = min(first, normals.shape[0]), normals.shape[1]
+    G[:K, :M] = np.matmul(normals[:K], C[:K, 2:])
+    h[:K, :M] = offsets[:K] - np.einsum("kmi,ki->km", normals[:K], e[:K, 2:])
 
 
 # ------------------------------------------------------------------------ separation rows

@@ -22,6 +22,7 @@ from vompc_edu.models.base import (
 from vompc_edu.models.kernels import (
     Kernels,
     asr_derivatives,
+    asr_linearise,
     asr_rollout,
     asr_step_jacobians,
     asr_world_velocity,
@@ -250,7 +251,9 @@ class ASRModel(RobotModel):
     nu = 3
     state_names = ("px", "py", "psi", "u", "v", "r")
     input_names = ("tau_u", "tau_v", "tau_r")
-    _kernels = Kernels(asr_rollout, asr_step_jacobians, asr_derivatives, asr_world_velocity)
+    _kernels = Kernels(
+        asr_rollout, asr_step_jacobians, asr_derivatives, asr_world_velocity, asr_linearise
+    )
 
     def __init__(self, params: ASRParams | None = None, substeps: int = 4) -> None:
         if params is None:

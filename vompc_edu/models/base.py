@@ -317,6 +317,39 @@ class RobotModel(ABC):
             raise _diverged(dt, n)
         return batch, x2, u2, x_next, a, b
 
+    def linearise_into(
+        self, X: FloatArray, U: FloatArray, dt: float, substeps: int, out: tuple
+    ) -> bool:
+        r"""Unchecked: the affine model and output map of every step, in one compiled call.
+
+        `X (N, nx)`, `U (N, nu)` C-contiguous float64 (the caller checked them); `out` is
+        `(x_next (N, nx), A (N, nx, nx), B (N, nx, nu), c (N, nx), C (N, 4, nx), e (N, 4))`,
+        written in place: `step_with_jacobians` with $c = x^+ - A X - B U$ (`linearize`),
+        and the output map of $x^+$, position rows and the world velocity's Jacobian $J$
+        with `e = (0, 0, w(x^+) - J x^+)`. Returns whether every output is finite.
+        """
+        n = int(substeps)
+        return self._kernels.linearise(X, U, self._kernel_params, dt / n, n, *out)
+
+    def rollout_into(
+        self, x0: FloatArray, U: FloatArray, dt: float, substeps: int, X: FloatArray, w: FloatArray
+    ) -> bool:
+        """Unchecked `rollout` of one state into `X (N+1, nx)`, world velocities `w (N, 2)`.
+
+        `x0 (nx,)` and `U (N, nu)` are C-contiguous float64 (the caller checked them);
+        `w[k]` is the world velocity of `X[k + 1]`. Returns whether `X` is finite (`w` is
+        then written too).
+        """
+        n = int(substeps)
+        X[0] = x0
+        states = X[1:].reshape(U.shape[0], 1, self.nx)
+        finite = self._kernels.rollout(
+            X[:1], U.reshape(U.shape[0], 1, self.nu), self._kernel_params, dt / n, n, states
+        )
+        if finite:
+            self._kernels.world_velocity(X[1:], self._kernel_params, w, NO_MATRICES, False)
+        return bool(finite)
+
     # ------------------------------------------------------------------- discrete model
     def step(
         self,

@@ -20,6 +20,7 @@ from vompc_edu.models.base import (
 from vompc_edu.models.kernels import (
     Kernels,
     double_integrator_derivatives,
+    double_integrator_linearise,
     double_integrator_rollout,
     double_integrator_step_jacobians,
     double_integrator_world_velocity,
@@ -62,6 +63,7 @@ class DoubleIntegrator(RobotModel):
         double_integrator_step_jacobians,
         double_integrator_derivatives,
         double_integrator_world_velocity,
+        double_integrator_linearise,
     )
 
     def __init__(

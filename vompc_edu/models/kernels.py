@@ -215,6 +215,47 @@ def world_velocity_kernel(dynamics, nx, nu, x, p, out_w, out_j, with_jac):
                     out_j[b, i, j] = jac[i, j]
 
 
+@inline
+def linearise_kernel(dynamics, nx, nu, npos, X, U, p, h, n, out_x, out_a, out_b, out_c, C, e):
+    r"""The affine model of every step and its output map, in one pass over the horizon.
+
+    `step_jacobians_kernel` at `(X[k], U[k])` gives $x^+_k$, $A_k$, $B_k$; then
+    $c_k = x^+_k - A_k X_k - B_k U_k$ (eq. 7 linearised), and the output map of
+    $x^+_k$: rows 0-1 of `C[k] (4, nx)` pick the position, rows 2-3 are the Jacobian $J_k$
+    of the world velocity $w$ (the position rows of $f$), `e[k] = (0, 0, w(x^+_k) - J_k x^+_k)`.
+    Returns whether every output is finite.
+    """
+    finite = step_jacobians_kernel(dynamics, nx, nu, npos, X, U, p, h, n, out_x, out_a, out_b)
+    u0 = np.zeros(nu)
+    f = np.empty(nx)
+    jac = np.zeros((nx, nx + nu))
+    for b in range(X.shape[0]):
+        for i in range(nx):
+            acc = out_x[b, i]
+            for j in range(nx):
+                acc -= out_a[b, i, j] * X[b, j]
+            for j in range(nu):
+                acc -= out_b[b, i, j] * U[b, j]
+            out_c[b, i] = acc
+        xb = out_x[b]
+        dynamics(xb, u0, p, f, jac, True)
+        for i in range(4):
+            for j in range(nx):
+                C[b, i, j] = 0.0
+        C[b, 0, 0] = 1.0
+        C[b, 1, 1] = 1.0
+        e[b, 0] = 0.0
+        e[b, 1] = 0.0
+        for i in range(2):
+            acc = f[i]
+            for j in range(nx):
+                C[b, 2 + i, j] = jac[i, j]
+                acc -= jac[i, j] * xb[j]
+            e[b, 2 + i] = acc
+            finite &= math.isfinite(acc)
+    return finite
+
+
 NO_MATRICES = np.empty((0, 0, 0))  # placeholder output where a kernel skips the Jacobians
 
 
@@ -226,6 +267,7 @@ class Kernels:
     step_jacobians: Callable[..., bool]
     derivatives: Callable[..., None]
     world_velocity: Callable[..., None]
+    linearise: Callable[..., bool]
 
 
 # --------------------------------------------------------------------------------------
@@ -308,6 +350,14 @@ def asr_world_velocity(x, p, out_w, out_j, with_jac):
     world_velocity_kernel(asr_f_jac, 6, 3, x, p, out_w, out_j, with_jac)
 
 
+@jit
+def asr_linearise(x, u, p, h, n, out_x, out_a, out_b, out_c, out_C, out_e):
+    """`linearise_kernel` for the ASR."""
+    return linearise_kernel(
+        asr_f_jac, 6, 3, 2, x, u, p, h, n, out_x, out_a, out_b, out_c, out_C, out_e
+    )
+
+
 # --------------------------------------------------------------------------------------
 # double integrator
 # --------------------------------------------------------------------------------------
@@ -358,3 +408,11 @@ def double_integrator_derivatives(x, u, p, out_f, out_a, out_b, with_jac):
 def double_integrator_world_velocity(x, p, out_w, out_j, with_jac):
     """`world_velocity_kernel` for the double integrator."""
     world_velocity_kernel(double_integrator_f_jac, 4, 2, x, p, out_w, out_j, with_jac)
+
+
+@jit
+def double_integrator_linearise(x, u, p, h, n, out_x, out_a, out_b, out_c, out_C, out_e):
+    """`linearise_kernel` for the double integrator."""
+    return linearise_kernel(
+        double_integrator_f_jac, 4, 2, 2, x, u, p, h, n, out_x, out_a, out_b, out_c, out_C, out_e
+    )

@@ -1,0 +1,157 @@
+"""The compiled kernels of the control step against the numpy implementations they replaced.
+
+Each kernel (the linearisation along the horizon, the condensed assembly and its tracking
+targets, the merit of the globalised iteration) must equal its numpy oracle to 1e-12
+(relative to the size of the numbers) on random stages and on stages recorded from the
+closed loop of scenario 2; the step they make up must then solve the same QP.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from vompc_edu.models import make_model
+from vompc_edu.qp import CondensedAssembler, QPStructure, StageData
+from vompc_edu.scenario import load_scenario
+from vompc_edu.settings import CostWeights
+from vompc_edu.sim import Simulation
+
+TOL = 1e-12
+
+
+def _close(a, b, name=""):
+    finite = np.abs(np.asarray(b, dtype=float))[np.isfinite(b)]
+    scale = max(1.0, float(np.max(finite))) if finite.size else 1.0
+    np.testing.assert_allclose(a, b, rtol=0, atol=TOL * scale, err_msg=name)
+
+
+@pytest.mark.parametrize("name", ["asr", "double_integrator"])
+def test_linearise_kernel_matches_the_model_calls(name):
+    model = make_model(name)
+    rng = np.random.default_rng(7)
+    N, dt = 9, 0.5
+    X = model.make_state(rng.normal(0, 2, (N, 2)), rng.normal(0, 0.4, (N, 2)))
+    X = np.ascontiguousarray(np.asarray(X, dtype=float) + 0.01 * rng.normal(size=(N, model.nx)))
+    U = rng.uniform(-1, 1, (N, model.nu)) * model.input_bound
+    out = (
+        np.empty((N, model.nx)),
+        np.empty((N, model.nx, model.nx)),
+        np.empty((N, model.nx, model.nu)),
+        np.empty((N, model.nx)),
+        np.full((N, 4, model.nx), 9.0),
+        np.full((N, 4), 9.0),
+    )
+    assert model.linearise_into(X, U, dt, model.substeps, out)
+    x_next, A, B = model.step_with_jacobians(X, U, dt)
+    _, _, c = model.linearize(X, U, dt)
+    Jw = model.world_velocity_jacobian(x_next)
+    w = model.world_velocity(x_next)
+    C = np.zeros((N, 4, model.nx))
+    C[:, 0, 0] = C[:, 1, 1] = 1.0
+    C[:, 2:] = Jw
+    e = np.zeros((N, 4))
+    e[:, 2:] = w - np.einsum("kij,kj->ki", Jw, x_next)
+    for got, want, label in zip(
+        out, (x_next, A, B, c, C, e), ["x", "A", "B", "c", "C", "e"], strict=True
+    ):
+        _close(got, want, label)
+
+
+def test_rollout_into_matches_rollout_and_world_velocity():
+    model = make_model("asr")
+    rng = np.random.default_rng(2)
+    U = rng.uniform(-3, 3, (12, 3))
+    x0 = np.asarray(model.make_state([1.0, 2.0], [0.3, -0.1], 0.4), dtype=float)
+    X, w = np.empty((13, 6)), np.empty((12, 2))
+    assert model.rollout_into(x0, U, 0.5, 4, X, w)
+    _close(X, model.rollout(x0, U, 0.5, 4))
+    _close(w, model.world_velocity(X[1:]))
+
+
+def _random_structure_and_stage(rng, N=8, nx=6, nu=3, M=3, nb=2, reg=(0, 0, 0, 0, 0, 1.0)):
+    st = QPStructure(
+        horizon=N,
+        nx=nx,
+        nu=nu,
+        slots=M,
+        neighbours=nb,
+        weights=CostWeights(),
+        input_bound=np.full(nu, 4.2),
+        regularisation=np.asarray(reg, dtype=float),
+        slack_per_row=True,
+    )
+    C = np.zeros((N, 4, nx))
+    C[:, 0, 0] = C[:, 1, 1] = 1.0
+    C[:, 2:] = rng.normal(size=(N, 2, nx))
+    stage = StageData(
+        x0=rng.normal(size=nx),
+        A=np.eye(nx) + 0.1 * rng.normal(size=(N, nx, nx)),
+        B=rng.normal(size=(N, nx, nu)),
+        c=rng.normal(size=(N, nx)),
+        C=C,
+        e=rng.normal(size=(N, 4)),
+        reference=rng.normal(size=(N, 4)),
+        neighbour_targets=rng.normal(size=(N, nb, 2)),
+        G=rng.normal(size=(N, M, nx)),
+        h=rng.normal(size=(N, M)),
+    )
+    return st, stage
+
+
+def _same_qp(a, b):
+    for name in ("P", "q", "G", "h", "lb", "ub"):
+        _close(getattr(a, name), getattr(b, name), name)
+    assert a.constant == pytest.approx(b.constant, rel=TOL, abs=TOL)
+
+
+@pytest.mark.parametrize("seed", range(4))
+@pytest.mark.parametrize("nb", [0, 2])
+def test_condensed_kernel_matches_the_numpy_assembly_on_random_stages(seed, nb):
+    st, stage = _random_structure_and_stage(np.random.default_rng(seed), nb=nb)
+    asm = CondensedAssembler(st)
+    fast = asm.assemble(stage).copy()
+    T_fast = asm._T.copy()
+    slow = asm.assemble_numpy(stage)
+    _same_qp(fast, slow)
+    _close(T_fast, asm._T, "T")
+    _, t, const = asm._targets(stage)
+    _, t2, const2 = asm._targets.numpy(stage)
+    _close(t, t2, "targets")
+    assert const == pytest.approx(const2, rel=TOL, abs=TOL)
+
+
+def test_condensed_kernel_reports_a_non_finite_stage():
+    st, stage = _random_structure_and_stage(np.random.default_rng(0))
+    stage.A[3, 1, 2] = np.nan
+    assert not CondensedAssembler(st).assemble(stage).is_finite()
+
+
+@pytest.fixture(scope="module")
+def recorded():
+    """Controllers of scenario 2 with the stage and QP of every robot at a few instants."""
+    sim = Simulation(load_scenario("paper_obstacles"))
+    out = []
+    for k in range(50):
+        if k in (5, 30, 44, 49):
+            team = sim.team_plan()
+            for c, x in zip(sim.controllers, sim.states, strict=True):
+                out.append((c, x.copy(), sim.t, sim.obstacles, team, c.plan))
+        sim.make_step()
+    return out
+
+
+def test_kernels_match_their_oracles_on_recorded_stages(recorded):
+    for c, x0, t, obstacles, team, _ in recorded:
+        stage = c.build_stage(x0, t, obstacles, team)
+        asm = CondensedAssembler(c.structure)
+        _same_qp(asm.assemble(stage).copy(), asm.assemble_numpy(stage))
+        rows = c.oca_rows_along(c._initial_guess(x0, t)[0], obstacles, team)
+        discs = c.separation_discs(obstacles, team)
+        rng = np.random.default_rng(len(rows["sources"]))
+        for scale in (0.0, 1.0, 4.0):  # inputs near the plan and far from it (rows violated)
+            U = scale * rng.uniform(-1, 1, (c.settings.horizon, c.model.nu))
+            fast, X1 = c._merit(x0, U, stage, rows, discs)
+            slow, X2 = c._merit_numpy(x0, U, stage, rows, discs)
+            assert fast == pytest.approx(slow, rel=TOL)
+            _close(X1, X2)

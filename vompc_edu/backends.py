@@ -39,6 +39,7 @@ from vompc_edu.qp import (
     QuadraticProgram,
     SparseAssembler,
     StageData,
+    dense_violation,
 )
 
 __all__ = [
@@ -192,6 +193,11 @@ class QPSolver:
 def check_point(qp: QuadraticProgram, z: np.ndarray) -> str:
     """`"solved"` if `z` is finite and feasible within `FEASIBILITY_TOL`, else why not."""
     z = np.asarray(z, dtype=float)
+    if qp.form == "condensed" and qp.A is None and z.shape == (qp.n,):
+        worst, scale, finite = dense_violation(qp.G, qp.h, qp.lb, qp.ub, z)
+        if not finite:
+            return "non_finite_output"
+        return "infeasible_point" if worst > FEASIBILITY_TOL * (1.0 + scale) else "solved"
     if z.shape != (qp.n,) or not np.all(np.isfinite(z)):
         return "non_finite_output"
     res = qp.residuals(z)
@@ -257,6 +263,8 @@ class DaqpDirect(QPSolver):
         self._sense: np.ndarray | None = None
 
     def _soft_problem(self, qp):
+        if qp.P is self.assembler._P:  # this unit's own assembly: its soft buffers
+            return self.assembler.soft
         st = self.structure
         nU = st.n_inputs
         H = np.ascontiguousarray(qp.P[:nU, :nU])

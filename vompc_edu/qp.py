@@ -483,6 +483,9 @@ def _condensed_kernel(
     h_rows,
     G,
     h,
+    H_soft,
+    A_soft,
+    b_soft,
 ):
     """`CondensedAssembler.assemble` in one pass (the math of its numpy form).
 
@@ -553,6 +556,16 @@ def _condensed_kernel(
             P[a, b] = v
             P[b, a] = v
         P[a, a] += input_diag
+    # DAQP's soft-row form: the input block of P, the input columns of the rows, their h
+    nUb = b_soft.shape[0] - G_rows.shape[0]
+    if H_soft.shape[0] == nU:
+        for a in range(nU):
+            for b in range(nU):
+                H_soft[a, b] = P[a, b]
+        for r in range(G_rows.shape[0]):
+            b_soft[nUb + r] = h_rows[r]
+            for col in range(nU):
+                A_soft[r, col] = G_rows[r, col]
     # one finiteness test of everything written: a NaN or inf makes the sum non-finite
     total = gram[0, 0]
     for a in range(nU):
@@ -564,6 +577,24 @@ def _condensed_kernel(
         for col in range(nU):
             total += G_rows[r, col]
     return gram[0, 0], math.isfinite(total)
+
+
+@njit(cache=True, error_model="numpy")
+def dense_violation(G, h, lb, ub, z):
+    """`(largest violation of G z <= h and lb <= z <= ub, max |h|, z finite)`, dense `G`."""
+    finite = True
+    worst = 0.0
+    for i in range(z.shape[0]):
+        finite &= math.isfinite(z[i])
+        worst = max(worst, lb[i] - z[i], z[i] - ub[i])
+    scale = 0.0
+    for r in range(G.shape[0]):
+        acc = 0.0
+        for i in range(G.shape[1]):
+            acc += G[r, i] * z[i]
+        worst = max(worst, acc - h[r])
+        scale = max(scale, abs(h[r]))
+    return worst, scale, finite
 
 
 class CondensedAssembler:
@@ -603,6 +634,11 @@ class CondensedAssembler:
         self._G = np.zeros((N * M, self.n))
         self._G[np.arange(N * M), nU + st.slack_columns()] = -1.0
         self._h = np.zeros(N * M)
+        # DAQP's soft-row problem (`soft`), written by the same kernel
+        self._H_soft = np.zeros((nU, nU))
+        self._A_soft = np.zeros((N * M, nU))
+        self._bu_soft = np.concatenate([np.tile(st.input_bound, N), np.zeros(N * M)])
+        self._bl_soft = np.concatenate([-np.tile(st.input_bound, N), np.full(N * M, -1e30)])
         n_rows = N * (OUTPUTS + self._reg_idx.size)
         self._R = np.zeros((n_rows, 1 + nU))
         """Weighted residual rows of the cost over `[1; U]` (zero beyond causality)."""
@@ -654,6 +690,9 @@ class CondensedAssembler:
             self._h,
             stage.G,
             stage.h,
+            self._H_soft,
+            self._A_soft,
+            self._bu_soft,
         )
         return QuadraticProgram(
             self._P,
@@ -702,6 +741,17 @@ class CondensedAssembler:
         return QuadraticProgram(
             P, q, G, h, None, None, self.lb, self.ub, const, self.form, self.layout
         )
+
+    @property
+    def soft(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """`(H, f, A, bupper, blower)` of the last `assemble` without the slack variables.
+
+        The input block of the problem, every OCA row on the inputs with its bounds below
+        the input box, for a solver that takes the rows as soft constraints (DAQP); buffers
+        rewritten by the next `assemble`.
+        """
+        nU = self.structure.n_inputs
+        return self._H_soft, self._q[:nU], self._A_soft, self._bu_soft, self._bl_soft
 
     def unpack(self, z: np.ndarray, stage: StageData) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """`(X (N+1, nx), U (N, nu), s (n_slack,))`; states from the last `propagate` call."""

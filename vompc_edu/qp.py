@@ -470,13 +470,12 @@ def _condensed_kernel(
     e,
     W,
     target,
-    reg_idx,
     reg_w,
     input_diag,
     M,
     T,
-    R,
-    gram,
+    S,
+    sv,
     P,
     q,
     G_rows,
@@ -487,18 +486,21 @@ def _condensed_kernel(
     A_soft,
     b_soft,
 ):
-    """`CondensedAssembler.assemble` in one pass (the math of its numpy form).
+    r"""`CondensedAssembler.assemble` in one pass: the same matrices as its numpy form.
 
-    Uses causality: `T[k]` is zero beyond column `1 + nu (k + 1)`, so every product runs
-    over the inputs that can reach step `k` only. Returns `gram[0, 0]`, the cost's constant,
-    and whether every entry written is finite.
+    Forward, the prediction matrices `T[k] = [F_k | Gamma_k]` (`propagate`; zero beyond
+    column `1 + nu (k + 1)` by causality) and the OCA rows on the inputs. Backward, the
+    cost-to-go of the state cost $x_{k+1}^T Q_k x_{k+1} + 2 g_k^T x_{k+1}$ with
+    $Q_k = C_k^T W_k C_k + \mathrm{diag}(r)$, $g_k = C_k^T W_k (e_k - t_k)$:
+    $S_k = Q_k + A_{k+1}^T S_{k+1} A_{k+1}$ and $s_k = Q_k F_k + g_k + A_{k+1}^T s_{k+1}$,
+    so that the Hessian blocks are $H_{ij} = 2\, \Gamma_{j,i}^T S_j B_j$ ($i \le j$) and
+    the gradient blocks $q_i = 2 B_i^T s_i$: $O(N^2 n_x n_u^2)$ instead of the
+    $O(N^3 n_u^2)$ of forming $\Gamma^T Q \Gamma$. Returns the cost's constant and whether
+    every entry written is finite.
     """
     N, nx, nu = B.shape[0], B.shape[1], B.shape[2]
     nU = N * nu
-    nreg = reg_idx.shape[0]
-    for a in range(1 + nU):
-        for b in range(a, 1 + nU):
-            gram[a, b] = 0.0
+    # forward: T and the rows
     for k in range(N):
         L = 1 + nu * (k + 1)
         if k == 0:
@@ -519,26 +521,6 @@ def _condensed_kernel(
         for i in range(nx):
             for j in range(nu):
                 T[k, i, L - nu + j] = B[k, i, j]
-        # weighted residual rows of the cost (outputs, then regularised states) into R
-        for r in range(4 + nreg):
-            rr = k * (4 + nreg) + r
-            if r < 4:
-                for col in range(L):
-                    acc = 0.0
-                    for j in range(nx):
-                        acc += C[k, r, j] * T[k, j, col]
-                    R[rr, col] = acc
-                R[rr, 0] += e[k, r] - target[k, r]
-                w = W[k, r]
-            else:
-                for col in range(L):
-                    R[rr, col] = T[k, reg_idx[r - 4], col]
-                w = reg_w[r - 4]
-            for a in range(L):
-                wa = w * R[rr, a]
-                if wa != 0.0:
-                    for b in range(a, L):
-                        gram[a, b] += wa * R[rr, b]
         for m in range(M):
             rr = k * M + m
             for col in range(L):
@@ -549,12 +531,86 @@ def _condensed_kernel(
                     h_rows[rr] = h[k, m] - acc
                 else:
                     G_rows[rr, col - 1] = acc
+    # backward: cost-to-go S_k, s_k; Hessian column blocks j and gradient blocks
+    const = 0.0
+    Q = np.empty((nx, nx))
+    g = np.empty(nx)
+    SB = np.empty((nx, nu))
+    tmp = np.empty((nx, nx))
+    for k in range(N - 1, -1, -1):
+        for i in range(nx):
+            for j in range(nx):
+                acc = 0.0
+                for r in range(4):
+                    acc += C[k, r, i] * W[k, r] * C[k, r, j]
+                Q[i, j] = acc
+            Q[i, i] += reg_w[i]
+        for i in range(nx):
+            acc = 0.0
+            for r in range(4):
+                acc += C[k, r, i] * W[k, r] * (e[k, r] - target[k, r])
+            g[i] = acc
+        for r in range(4):
+            d = e[k, r] - target[k, r]
+            const += W[k, r] * d * d
+        # the constant part of step k: F' Q F + 2 g' F
+        for i in range(nx):
+            fi = T[k, i, 0]
+            acc = 2.0 * g[i]
+            for j in range(nx):
+                acc += Q[i, j] * T[k, j, 0]
+            const += fi * acc
+        if k == N - 1:
+            for i in range(nx):
+                for j in range(nx):
+                    S[i, j] = Q[i, j]
+                acc = g[i]
+                for j in range(nx):
+                    acc += Q[i, j] * T[k, j, 0]
+                sv[i] = acc
+        else:
+            # S <- Q + A_{k+1}^T S A_{k+1};  s <- Q F_k + g + A_{k+1}^T s
+            for i in range(nx):
+                for j in range(nx):
+                    acc = 0.0
+                    for m in range(nx):
+                        acc += S[i, m] * A[k + 1, m, j]
+                    tmp[i, j] = acc
+            for i in range(nx):
+                for j in range(nx):
+                    acc = Q[i, j]
+                    for m in range(nx):
+                        acc += A[k + 1, m, i] * tmp[m, j]
+                    S[i, j] = acc
+            for i in range(nx):
+                acc = g[i]
+                for j in range(nx):
+                    acc += Q[i, j] * T[k, j, 0] + A[k + 1, j, i] * sv[j]
+                tmp[0, i] = acc
+            for i in range(nx):
+                sv[i] = tmp[0, i]
+        # SB = S_k B_k; H_ij = 2 Gamma_{k,i}^T S_k B_k for every i <= k (j = k)
+        for i in range(nx):
+            for b in range(nu):
+                acc = 0.0
+                for m in range(nx):
+                    acc += S[i, m] * B[k, m, b]
+                SB[i, b] = acc
+        cj = nu * k
+        for col in range(nu * (k + 1)):
+            for b in range(nu):
+                acc = 0.0
+                for m in range(nx):
+                    acc += T[k, m, 1 + col] * SB[m, b]
+                v = 2.0 * acc
+                P[col, cj + b] = v
+                P[cj + b, col] = v
+        for b in range(nu):
+            acc = 0.0
+            for m in range(nx):
+                acc += B[k, m, b] * sv[m]
+            q[cj + b] = 2.0 * acc
     for a in range(nU):
-        q[a] = 2.0 * gram[0, a + 1]
-        for b in range(a, nU):
-            v = 2.0 * gram[a + 1, b + 1]
-            P[a, b] = v
-            P[b, a] = v
         P[a, a] += input_diag
     # DAQP's soft-row form: the input block of P, the input columns of the rows, their h
     nUb = b_soft.shape[0] - G_rows.shape[0]
@@ -567,7 +623,7 @@ def _condensed_kernel(
             for col in range(nU):
                 A_soft[r, col] = G_rows[r, col]
     # one finiteness test of everything written: a NaN or inf makes the sum non-finite
-    total = gram[0, 0]
+    total = const
     for a in range(nU):
         total += q[a]
         for b in range(nU):
@@ -576,7 +632,7 @@ def _condensed_kernel(
         total += h_rows[r]
         for col in range(nU):
             total += G_rows[r, col]
-    return gram[0, 0], math.isfinite(total)
+    return const, math.isfinite(total)
 
 
 @njit(cache=True, error_model="numpy")
@@ -639,11 +695,10 @@ class CondensedAssembler:
         self._A_soft = np.zeros((N * M, nU))
         self._bu_soft = np.concatenate([np.tile(st.input_bound, N), np.zeros(N * M)])
         self._bl_soft = np.concatenate([-np.tile(st.input_bound, N), np.full(N * M, -1e30)])
-        n_rows = N * (OUTPUTS + self._reg_idx.size)
-        self._R = np.zeros((n_rows, 1 + nU))
-        """Weighted residual rows of the cost over `[1; U]` (zero beyond causality)."""
-        self._gram = np.zeros((1 + nU, 1 + nU))
-        """Upper triangle of `R^T diag(w) R`: constant, gradient and Hessian together."""
+        self._reg_state = st.weights.regularisation * st.regularisation
+        """`(nx,)` weight of every state's regularisation (0 where none)."""
+        self._S = np.zeros((nx, nx))
+        self._s = np.zeros(nx)
         self.lb = np.concatenate([np.tile(-st.input_bound, N), np.zeros(nS)])
         self.ub = np.concatenate([np.tile(st.input_bound, N), np.full(nS, np.inf)])
 
@@ -677,13 +732,12 @@ class CondensedAssembler:
             stage.e,
             W,
             t,
-            self._reg_idx,
-            self._reg_w[: self._reg_idx.size],
+            self._reg_state,
             self._input_diag,
             self.structure.slots,
             self._T,
-            self._R,
-            self._gram,
+            self._S,
+            self._s,
             self._P,
             self._q,
             self._G,

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from vompc_edu.models import make_model
-from vompc_edu.qp import CondensedAssembler, QPStructure, StageData
+from vompc_edu.qp import CondensedAssembler, QPStructure, SparseAssembler, StageData
 from vompc_edu.scenario import load_scenario
 from vompc_edu.settings import CostWeights
 from vompc_edu.sim import Simulation
@@ -100,8 +100,15 @@ def _random_structure_and_stage(rng, N=8, nx=6, nu=3, M=3, nb=2, reg=(0, 0, 0, 0
 
 
 def _same_qp(a, b):
-    for name in ("P", "q", "G", "h", "lb", "ub"):
-        _close(getattr(a, name), getattr(b, name), name)
+    for name in ("P", "q", "G", "h", "A", "b", "lb", "ub"):
+        x, y = getattr(a, name), getattr(b, name)
+        if y is None:
+            assert x is None, name
+            continue
+        if hasattr(y, "toarray"):  # sparse: same pattern, same values
+            assert x.nnz == y.nnz, name
+            x, y = x.toarray(), y.toarray()
+        _close(x, y, name)
     assert a.constant == pytest.approx(b.constant, rel=TOL, abs=TOL)
 
 
@@ -119,6 +126,17 @@ def test_condensed_kernel_matches_the_numpy_assembly_on_random_stages(seed, nb):
     _, t2, const2 = asm._targets.numpy(stage)
     _close(t, t2, "targets")
     assert const == pytest.approx(const2, rel=TOL, abs=TOL)
+
+
+@pytest.mark.parametrize("seed", range(3))
+@pytest.mark.parametrize("nb", [0, 2])
+def test_sparse_kernel_matches_the_numpy_assembly_on_random_stages(seed, nb):
+    st, stage = _random_structure_and_stage(np.random.default_rng(50 + seed), nb=nb)
+    asm = SparseAssembler(st)
+    for _ in range(2):  # the second call rewrites the buffers of the first
+        fast = asm.assemble(stage).copy()
+        _same_qp(fast, asm.assemble_numpy(stage))
+        stage.A *= 1.1
 
 
 def test_condensed_kernel_reports_a_non_finite_stage():
@@ -144,8 +162,8 @@ def recorded():
 def test_kernels_match_their_oracles_on_recorded_stages(recorded):
     for c, x0, t, obstacles, team, _ in recorded:
         stage = c.build_stage(x0, t, obstacles, team)
-        asm = CondensedAssembler(c.structure)
-        _same_qp(asm.assemble(stage).copy(), asm.assemble_numpy(stage))
+        for asm in (CondensedAssembler(c.structure), SparseAssembler(c.structure)):
+            _same_qp(asm.assemble(stage).copy(), asm.assemble_numpy(stage))
         rows = c.oca_rows_along(c._initial_guess(x0, t)[0], obstacles, team)
         discs = c.separation_discs(obstacles, team)
         rng = np.random.default_rng(len(rows["sources"]))

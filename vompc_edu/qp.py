@@ -369,12 +369,20 @@ class _Pattern:
         if m.nnz != rows.size:
             raise AssertionError("duplicate entries in a sparsity pattern")
         self.perm = m.data.astype(np.int64) - 1
+        self.position = np.argsort(self.perm)
+        """Where entry `i` (in the order given) lives in the CSC data array."""
         m.data = np.zeros(m.nnz)
         self.matrix = m
 
     def fill(self, values: np.ndarray) -> sp.csc_matrix:
         self.matrix.data[:] = values[self.perm]
         return self.matrix
+
+    def filled(self, values: np.ndarray) -> sp.csc_matrix:
+        """A new matrix of the pattern holding `values` (the pattern's own is untouched)."""
+        m = self.matrix.copy()
+        m.data = values[self.perm]
+        return m
 
 
 def _block_entries(
@@ -384,6 +392,68 @@ def _block_entries(
     r = row0[:, None, None] + np.arange(nr)[None, :, None] + np.zeros(nc, dtype=int)[None, None, :]
     c = col0[:, None, None] + np.zeros(nr, dtype=int)[None, :, None] + np.arange(nc)[None, None, :]
     return r.reshape(-1), c.reshape(-1)
+
+
+@njit(cache=True, error_model="numpy")
+def _sparse_kernel(
+    x0, A, B, c, C, e, W, target, reg2, G, P_data, P_pos, q, A_data, A_pos, b, G_data, G_pos
+):
+    """The step-dependent entries of `SparseAssembler.assemble`, straight into CSC data.
+
+    `*_pos[i]` is where entry `i` of the pattern's given order lives in the data array.
+    Returns the cost's constant (the tracking residual at `x = 0`).
+    """
+    N, nx, nu = B.shape[0], B.shape[1], B.shape[2]
+    M = G.shape[1]
+    const = 0.0
+    idx = 0
+    for k in range(N):
+        # P: 2 C' W C + regularisation, a dense nx x nx block per step (C order)
+        for i in range(nx):
+            for j in range(nx):
+                acc = 0.0
+                for r in range(4):
+                    acc += C[k, r, i] * W[k, r] * C[k, r, j]
+                acc *= 2.0
+                if i == j:
+                    acc += reg2[i]
+                P_data[P_pos[idx]] = acc
+                idx += 1
+        for j in range(nx):
+            acc = 0.0
+            for r in range(4):
+                acc += W[k, r] * C[k, r, j] * (e[k, r] - target[k, r])
+            q[k * nx + j] = 2.0 * acc
+        for r in range(4):
+            d = e[k, r] - target[k, r]
+            const += W[k, r] * d * d
+    # A: identity (constant), then -A_k (k >= 1) and -B_k; b = c with A_0 x0 in front
+    idx = N * nx
+    for k in range(1, N):
+        for i in range(nx):
+            for j in range(nx):
+                A_data[A_pos[idx]] = -A[k, i, j]
+                idx += 1
+    for k in range(N):
+        for i in range(nx):
+            for j in range(nu):
+                A_data[A_pos[idx]] = -B[k, i, j]
+                idx += 1
+    for k in range(N):
+        for i in range(nx):
+            b[k * nx + i] = c[k, i]
+    for i in range(nx):
+        acc = 0.0
+        for j in range(nx):
+            acc += A[0, i, j] * x0[j]
+        b[i] += acc
+    idx = 0
+    for k in range(N):
+        for m in range(M):
+            for j in range(nx):
+                G_data[G_pos[idx]] = G[k, m, j]
+                idx += 1
+    return const
 
 
 class SparseAssembler:
@@ -427,9 +497,54 @@ class SparseAssembler:
         self._q[self.layout["s"]] = st.weights.slack
         self._reg = 2.0 * st.weights.regularisation * st.regularisation
         self._targets = _TrackingTargets(st)
+        self._b = np.zeros(nX)
+        # the constant entries (input and slack diagonal, identity, slack columns) once
+        self._P.matrix.data[self._P.position[N * nx * nx :]] = self._P_diag
+        self._A.matrix.data[self._A.position[:nX]] = self._A_eye
+        self._G.matrix.data[self._G.position[N * M * nx :]] = self._G_slack
 
     def assemble(self, stage: StageData) -> QuadraticProgram:
-        """Write this step's values into the fixed pattern."""
+        """Write this step's values into the fixed pattern (one compiled call).
+
+        The matrices are the assembler's buffers, rewritten by the next call.
+        """
+        W, t, const = self._targets(stage)
+        const += _sparse_kernel(
+            stage.x0,
+            stage.A,
+            stage.B,
+            stage.c,
+            stage.C,
+            stage.e,
+            W,
+            t,
+            self._reg,
+            stage.G,
+            self._P.matrix.data,
+            self._P.position,
+            self._q,
+            self._A.matrix.data,
+            self._A.position,
+            self._b,
+            self._G.matrix.data,
+            self._G.position,
+        )
+        return QuadraticProgram(
+            self._P.matrix,
+            self._q,
+            self._G.matrix,
+            stage.h.reshape(-1),
+            self._A.matrix,
+            self._b,
+            self.lb,
+            self.ub,
+            const,
+            self.form,
+            self.layout,
+        )
+
+    def assemble_numpy(self, stage: StageData) -> QuadraticProgram:
+        """`assemble` in numpy, on copies of the patterns: the oracle of the compiled form."""
         st = self.structure
         W, t, const = self._targets(stage)
         C = stage.C
@@ -437,16 +552,16 @@ class SparseAssembler:
         Pxx = 2.0 * np.matmul(C.transpose(0, 2, 1), WC)
         Pxx[:, np.arange(st.nx), np.arange(st.nx)] += self._reg
         resid = stage.e - t
-        q = self._q
+        q = self._q.copy()
         q[self.layout["x"]] = 2.0 * np.einsum("kij,ki->kj", WC, resid).reshape(-1)
         const += float(np.sum(W * resid**2))
-        P = self._P.fill(np.concatenate([Pxx.reshape(-1), self._P_diag]))
-        A = self._A.fill(
+        P = self._P.filled(np.concatenate([Pxx.reshape(-1), self._P_diag]))
+        A = self._A.filled(
             np.concatenate([self._A_eye, -stage.A[1:].reshape(-1), -stage.B.reshape(-1)])
         )
         b = stage.c.reshape(-1).copy()
         b[: st.nx] += stage.A[0] @ stage.x0
-        G = self._G.fill(np.concatenate([stage.G.reshape(-1), self._G_slack]))
+        G = self._G.filled(np.concatenate([stage.G.reshape(-1), self._G_slack]))
         return QuadraticProgram(
             P, q, G, stage.h.reshape(-1), A, b, self.lb, self.ub, const, self.form, self.layout
         )

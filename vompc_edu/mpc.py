@@ -354,9 +354,10 @@ class StepResult:
     """`(backend, solver, status)` of every solve attempted, in order."""
     timings: dict[str, float] = field(default_factory=dict)
     """Wall time [s] of the step's pieces, summed over iterations and attempts: `guess`,
-    `linearise` (dynamics and outputs along the guess, references), `vo_rows` (the OCA
-    rows), `assemble` (the QP's matrices), `solve` (the solver calls), `total` (the whole
-    `make_step`, checks and result included)."""
+    `linearise` (dynamics and outputs along the guess, references), `vo_rows` (the OCA and
+    separation rows), `assemble` (the QP's matrices), `solve` (the solver calls),
+    `line_search` (the merit's rollouts), `total` (the whole `make_step`, checks and result
+    included)."""
     time: float = 0.0
     """Time `t_k` of the step [s]."""
 
@@ -845,13 +846,16 @@ class VOMPCController:
             else:
                 change = np.inf if solution is None else float(np.max(np.abs(sol.U - solution.U)))
             solution = sol
+            if change < s.iteration_tol or iteration == s.max_iterations - 1:
+                break
             Ug = sol.U.copy()
+            if globalised:  # the line search's plan is already the rollout of its inputs
+                Xg = sol.X[:-1].copy()
+                continue
             Xg = self._rollout_guess(x0, Ug) if s.guess == "rollout" else None
             if Xg is None:
                 Xg = sol.X[:-1].copy()
                 Xg[0] = x0
-            if change < s.iteration_tol:
-                break
         if solution is not None:
             self._plan_shifts = 0
             X, U = solution.X, solution.U

@@ -173,3 +173,23 @@ def test_kernels_match_their_oracles_on_recorded_stages(recorded):
             slow, X2 = c._merit_numpy(x0, U, stage, rows, discs)
             assert fast == pytest.approx(slow, rel=TOL)
             _close(X1, X2)
+
+
+@pytest.mark.parametrize("per_row", [True, False])
+def test_condensed_check_matches_the_dense_objective_and_residuals(per_row):
+    from dataclasses import replace
+
+    st, stage = _random_structure_and_stage(np.random.default_rng(11))
+    st = replace(st, slack_per_row=per_row)
+    asm = CondensedAssembler(st)
+    qp = asm.assemble(stage)
+    rng = np.random.default_rng(12)
+    for scale in (0.0, 1.0, 10.0):  # inside the box and rows, and far outside both
+        z = scale * rng.normal(size=qp.n)
+        value, worst, h_scale, finite = asm.check(qp, z)
+        assert finite
+        assert value == pytest.approx(qp.objective(z), rel=TOL, abs=TOL)
+        assert worst == pytest.approx(max(qp.residuals(z).values()), rel=TOL, abs=TOL)
+        assert h_scale == pytest.approx(float(np.max(np.abs(qp.h))), rel=TOL)
+    z[0] = np.nan
+    assert not asm.check(qp, z)[3]

@@ -180,11 +180,27 @@ class QPSolver:
             return self._result(status, **timing)
         if z is None:
             return self._result("no_solution", **timing)
-        status = check_point(qp, z)
+        if isinstance(self.assembler, CondensedAssembler) and qp.P is self.assembler._P:
+            objective, status = self._check_condensed(qp, z)
+        else:
+            status = check_point(qp, z)
+            objective = qp.objective(z) if status == "solved" else math.nan
         if status != "solved":
             return self._result(status, **timing)
         X, U, s = self.assembler.unpack(z, stage)
-        return self._result("solved", X=X, U=U, s=s, objective=qp.objective(z), **timing)
+        return self._result("solved", X=X, U=U, s=s, objective=objective, **timing)
+
+    def _check_condensed(self, qp: QuadraticProgram, z) -> tuple[float, str]:
+        """`check_point` and the objective of the assembler's own condensed QP, from blocks."""
+        z = np.asarray(z, dtype=float)
+        if z.shape != (qp.n,):
+            return math.nan, "non_finite_output"
+        objective, worst, scale, finite = self.assembler.check(qp, z)
+        if not finite:
+            return math.nan, "non_finite_output"
+        if worst > FEASIBILITY_TOL * (1.0 + scale):
+            return math.nan, "infeasible_point"
+        return objective, "solved"
 
     def _solve_qp(self, qp: QuadraticProgram) -> tuple[np.ndarray | None, str, int | None]:
         raise NotImplementedError

@@ -751,6 +751,37 @@ def _condensed_kernel(
 
 
 @njit(cache=True, error_model="numpy")
+def _condensed_check(H, f, A, h, slack_col, n_inputs, w_slack, w_slack_quadratic, lb, ub, z):
+    """`(objective without its constant, largest violation, max |h|, z finite)`, condensed.
+
+    From the input blocks (the slack block is diagonal, each row has one slack column):
+    `O(n_u^2 + rows n_u)` instead of the dense `O(n^2)`.
+    """
+    nU = n_inputs
+    finite = True
+    worst = 0.0
+    for i in range(z.shape[0]):
+        finite &= math.isfinite(z[i])
+        worst = max(worst, lb[i] - z[i], z[i] - ub[i])
+    value = 0.0
+    for a in range(nU):
+        acc = 0.0
+        for b in range(nU):
+            acc += H[a, b] * z[b]
+        value += z[a] * (0.5 * acc + f[a])
+    for i in range(nU, z.shape[0]):
+        value += z[i] * (w_slack + 0.5 * w_slack_quadratic * z[i])
+    scale = 0.0
+    for r in range(A.shape[0]):
+        acc = -z[nU + slack_col[r]]
+        for i in range(nU):
+            acc += A[r, i] * z[i]
+        worst = max(worst, acc - h[r])
+        scale = max(scale, abs(h[r]))
+    return value, worst, scale, finite
+
+
+@njit(cache=True, error_model="numpy")
 def dense_violation(G, h, lb, ub, z):
     """`(largest violation of G z <= h and lb <= z <= ub, max |h|, z finite)`, dense `G`."""
     finite = True
@@ -805,6 +836,7 @@ class CondensedAssembler:
         self._G = np.zeros((N * M, self.n))
         self._G[np.arange(N * M), nU + st.slack_columns()] = -1.0
         self._h = np.zeros(N * M)
+        self._slack_col = np.ascontiguousarray(st.slack_columns(), dtype=np.int64)
         # DAQP's soft-row problem (`soft`), written by the same kernel
         self._H_soft = np.zeros((nU, nU))
         self._A_soft = np.zeros((N * M, nU))
@@ -910,6 +942,29 @@ class CondensedAssembler:
         return QuadraticProgram(
             P, q, G, h, None, None, self.lb, self.ub, const, self.form, self.layout
         )
+
+    def check(self, qp: QuadraticProgram, z: np.ndarray) -> tuple[float, float, float, bool]:
+        """`(objective, largest violation, max |h|, finite)` of `z` on this assembler's QP.
+
+        The same numbers as `QuadraticProgram.objective` and `residuals`, from the blocks
+        (one compiled call); `qp` must be this assembler's last `assemble`.
+        """
+        nU = self.structure.n_inputs
+        w = self.structure.weights
+        value, worst, scale, finite = _condensed_check(
+            self._H_soft,
+            self._q,
+            self._A_soft,
+            self._h,
+            self._slack_col,
+            nU,
+            w.slack,
+            w.slack_quadratic,
+            self.lb,
+            self.ub,
+            z,
+        )
+        return value + qp.constant, worst, scale, finite
 
     @property
     def soft(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

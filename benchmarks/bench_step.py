@@ -87,10 +87,11 @@ TEAM_ROBOTS = 30
 TEAM_PER_ROBOT = 1.5e-3
 """A team step of `TEAM_ROBOTS` robots may cost at most this CPU time per robot [s]."""
 
-ONE_QP_BEFORE = 6.6
-"""CPU median of the one-QP `make_step` before its compiled kernels, in units of the DAQP
-floor of the same run (2.0 ms against 0.30 ms, commit 5fde3eb, the machine of
-docs/benchmarks.md): the converged default may cost at most this many floors."""
+ONE_QP_BEFORE = 4.4
+"""CPU median of the one-QP `make_step` before its compiled kernels (commit 5fde3eb), in
+units of the DAQP floor measured in the same process: the median of four runs on the
+machine of docs/benchmarks.md (3.96, 4.29, 4.51 and 5.13 floors, 1.5 to 2.6 ms at a load
+of 5 to 6). The converged default may cost at most this many floors."""
 
 FAST = "vompc direct/auto"
 CONVERGED_NAME = "vompc direct/auto, converged default"

@@ -136,8 +136,6 @@ def _merit_kernel(
     return value
 
 
-
-
 class VOMPCController:
     """One robot's VO-MPC (eq. 14), compiled once and re-solved every step.
 

@@ -103,6 +103,7 @@ nav:
       - api/index.md
       - vompc_edu.checks: api/checks.md
       - vompc_edu.geometry: api/geometry.md
+      - vompc_edu.rows: api/rows.md
       - vompc_edu.models: api/models.md
       - vompc_edu.formation: api/formation.md
       - vompc_edu.settings: api/settings.md

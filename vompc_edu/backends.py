@@ -39,6 +39,7 @@ from vompc_edu.qp import (
     QuadraticProgram,
     SparseAssembler,
     StageData,
+    dense_violation,
 )
 
 __all__ = [
@@ -179,11 +180,27 @@ class QPSolver:
             return self._result(status, **timing)
         if z is None:
             return self._result("no_solution", **timing)
-        status = check_point(qp, z)
+        if isinstance(self.assembler, CondensedAssembler) and qp.P is self.assembler._P:
+            objective, status = self._check_condensed(qp, z)
+        else:
+            status = check_point(qp, z)
+            objective = qp.objective(z) if status == "solved" else math.nan
         if status != "solved":
             return self._result(status, **timing)
         X, U, s = self.assembler.unpack(z, stage)
-        return self._result("solved", X=X, U=U, s=s, objective=qp.objective(z), **timing)
+        return self._result("solved", X=X, U=U, s=s, objective=objective, **timing)
+
+    def _check_condensed(self, qp: QuadraticProgram, z) -> tuple[float, str]:
+        """`check_point` and the objective of the assembler's own condensed QP, from blocks."""
+        z = np.asarray(z, dtype=float)
+        if z.shape != (qp.n,):
+            return math.nan, "non_finite_output"
+        objective, worst, scale, finite = self.assembler.check(qp, z)
+        if not finite:
+            return math.nan, "non_finite_output"
+        if worst > FEASIBILITY_TOL * (1.0 + scale):
+            return math.nan, "infeasible_point"
+        return objective, "solved"
 
     def _solve_qp(self, qp: QuadraticProgram) -> tuple[np.ndarray | None, str, int | None]:
         raise NotImplementedError
@@ -192,6 +209,11 @@ class QPSolver:
 def check_point(qp: QuadraticProgram, z: np.ndarray) -> str:
     """`"solved"` if `z` is finite and feasible within `FEASIBILITY_TOL`, else why not."""
     z = np.asarray(z, dtype=float)
+    if qp.form == "condensed" and qp.A is None and z.shape == (qp.n,):
+        worst, scale, finite = dense_violation(qp.G, qp.h, qp.lb, qp.ub, z)
+        if not finite:
+            return "non_finite_output"
+        return "infeasible_point" if worst > FEASIBILITY_TOL * (1.0 + scale) else "solved"
     if z.shape != (qp.n,) or not np.all(np.isfinite(z)):
         return "non_finite_output"
     res = qp.residuals(z)
@@ -257,6 +279,8 @@ class DaqpDirect(QPSolver):
         self._sense: np.ndarray | None = None
 
     def _soft_problem(self, qp):
+        if qp.P is self.assembler._P:  # this unit's own assembly: its soft buffers
+            return self.assembler.soft
         st = self.structure
         nU = st.n_inputs
         H = np.ascontiguousarray(qp.P[:nU, :nU])

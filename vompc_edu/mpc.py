@@ -25,11 +25,11 @@ import time
 from dataclasses import replace
 
 import numpy as np
+from numba import njit
 
 from vompc_edu import checks
 from vompc_edu.backends import QPSolution, QPSolver, available_solvers, make_solver
-from vompc_edu.checks import MIN_SCALE, InputError
-from vompc_edu.geometry import oca_rows
+from vompc_edu.checks import InputError
 from vompc_edu.plans import (
     FALLBACK_KINDS,
     HalfPlaneRows,
@@ -41,6 +41,14 @@ from vompc_edu.plans import (
     robot_indices,
 )
 from vompc_edu.qp import OUTPUTS, QPStructure, QuadraticProgram, StageData
+from vompc_edu.rows import (
+    RowSources,
+    disc_centres,
+    oca_rows_along,
+    oca_stage_rows,
+    row_sources,
+    separation_rows,
+)
 from vompc_edu.settings import MPCSettings
 
 __all__ = [
@@ -55,18 +63,77 @@ __all__ = [
 LINE_SEARCH_STEPS = (1.0, 0.5, 0.25, 0.125)
 """Step lengths the globalised iteration tries, longest first (`MPCSettings.line_search`)."""
 
-
-def buf_steps0(n: int) -> np.ndarray:
-    """`0, 1, ..., n-1` as floats (cached)."""
-    out = _STEPS.get(n)
-    if out is None:
-        out = _STEPS[n] = np.arange(n, dtype=float)
-        out.setflags(write=False)
-    return out
+_NO_ROWS_3 = np.zeros((1, 0, 2))
+_NO_ROWS_2 = np.zeros((1, 0))
+_NO_RADII = np.zeros(0)
 
 
-_STEPS: dict[int, np.ndarray] = {}
-_NO_ROBOTS = np.zeros(0, dtype=int)
+@njit(cache=True, error_model="numpy")
+def _merit_kernel(
+    X,
+    v,
+    U,
+    ref,
+    targets,
+    reg,
+    w_position,
+    w_velocity,
+    w_terminal,
+    w_formation,
+    w_regularisation,
+    w_input,
+    w_slack,
+    w_slack_quadratic,
+    normals,
+    offsets,
+    first,
+    centres,
+    radius,
+    with_rows,
+):
+    """The sum of `VOMPCController._merit` on the rollout `X (N+1, nx)`, `v (N, 2)`."""
+    N, nx = v.shape[0], X.shape[1]
+    value = 0.0
+    for k in range(N):
+        x = X[k + 1]
+        dp = (x[0] - ref[k, 0]) ** 2 + (x[1] - ref[k, 1]) ** 2
+        dv = (v[k, 0] - ref[k, 2]) ** 2 + (v[k, 1] - ref[k, 3]) ** 2
+        term = w_position * dp + w_velocity * dv
+        value += w_terminal * term if k == N - 1 else term
+    formation = 0.0
+    for k in range(N):
+        for j in range(targets.shape[1]):
+            formation += (X[k + 1, 0] - targets[k, j, 0]) ** 2
+            formation += (X[k + 1, 1] - targets[k, j, 1]) ** 2
+    regular = 0.0
+    for k in range(N):
+        for i in range(nx):
+            regular += reg[i] * X[k + 1, i] * X[k + 1, i]
+    energy = 0.0
+    for k in range(U.shape[0]):
+        for i in range(U.shape[1]):
+            energy += U[k, i] * U[k, i]
+    value += w_formation * formation + w_regularisation * regular + w_input * energy
+    if with_rows:
+        linear = 0.0
+        square = 0.0
+        M = normals.shape[1]
+        for k in range(min(first, N)):
+            for m in range(M):
+                excess = normals[k, m, 0] * v[k, 0] + normals[k, m, 1] * v[k, 1] - offsets[k, m]
+                if excess > 0.0:
+                    linear += excess
+                    square += excess * excess
+        for k in range(first, N):
+            for m in range(radius.shape[0]):
+                gx = X[k + 1, 0] - centres[k, m, 0]
+                gy = X[k + 1, 1] - centres[k, m, 1]
+                excess = radius[m] - math.sqrt(gx * gx + gy * gy)
+                if excess > 0.0:
+                    linear += excess
+                    square += excess * excess
+        value += w_slack * linear + 0.5 * w_slack_quadratic * square
+    return value
 
 
 class VOMPCController:
@@ -246,12 +313,13 @@ class VOMPCController:
         st = self.structure
         key = (st.horizon, st.slots, len(self.neighbours))
         if getattr(self, "_buffer_key", None) != key:
-            N, nx, M = st.horizon, st.nx, st.slots
-            C = np.zeros((N, OUTPUTS, nx))
-            C[:, 0, 0] = 1.0
-            C[:, 1, 1] = 1.0
+            N, nx, nu, M = st.horizon, st.nx, st.nu, st.slots
             self._buffer = {
-                "C": C,
+                "x_next": np.empty((N, nx)),
+                "A": np.empty((N, nx, nx)),
+                "B": np.empty((N, nx, nu)),
+                "c": np.empty((N, nx)),
+                "C": np.zeros((N, OUTPUTS, nx)),
                 "e": np.zeros((N, OUTPUTS)),
                 "reference": np.empty((N, OUTPUTS)),
                 "targets": np.zeros((N, len(self.neighbours), 2)),
@@ -263,56 +331,57 @@ class VOMPCController:
             self._buffer_key = key
         return self._buffer
 
-    def _stage(self, x0, t, Xg, Ug, obstacles: Obstacles, team: TeamPlan | None, rows=None):
+    def _stage(
+        self,
+        x0,
+        t,
+        Xg,
+        Ug,
+        obstacles: Obstacles,
+        team: TeamPlan | None,
+        rows=None,
+        references: bool = True,
+    ):
         """StageData of one linearisation; its arrays are work buffers (copy to keep).
 
         `rows` (from `oca_rows_along`) keeps a previous iteration's half-planes; without
-        them they are built at the guess `Xg`.
+        them they are built at the guess `Xg`. `references=False` keeps the references
+        and formation targets of the previous call (the same step's earlier iteration).
         """
         model, s = self.model, self.settings
         dt = s.dt
         buf = self._buffers()
-        x_next, A, B = model.step_with_jacobians(Xg, Ug, dt, self.substeps, check=False)
-        c = x_next - np.matmul(A, Xg[:, :, None])[:, :, 0] - np.matmul(B, Ug[:, :, None])[:, :, 0]
-        Jw = model.world_velocity_jacobian(x_next, check=False)
-        w_next = model.world_velocity(x_next, check=False)
-        C, e = buf["C"], buf["e"]
-        C[:, 2:, :] = Jw
-        e[:, 2:] = w_next - np.matmul(Jw, x_next[:, :, None])[:, :, 0]
-        times = t + dt * buf["steps"]
-        reference = buf["reference"]
-        reference[:, :2] = self.leader.position(times)
-        reference[:, :2] += self.offset
-        reference[:, 2:] = self.leader.velocity(times)
-        targets = buf["targets"]
-        if self.neighbours:
-            if team is None:
-                raise ValueError("a controller with neighbours needs the team's predictions")
-            targets[:] = team.positions[self._neighbour_index, 1:].transpose(1, 0, 2)
-            targets += self._formation_shift
+        Xg = np.ascontiguousarray(Xg, dtype=np.float64)
+        Ug = np.ascontiguousarray(Ug, dtype=np.float64)
+        x_next, A, B, c, C, e = (buf[k] for k in ("x_next", "A", "B", "c", "C", "e"))
+        model.linearise_into(Xg, Ug, dt, self.substeps or model.substeps, (x_next, A, B, c, C, e))
+        reference, targets = buf["reference"], buf["targets"]
+        if references:
+            times = t + dt * buf["steps"]
+            reference[:, :2] = self.leader.position(times)
+            reference[:, :2] += self.offset
+            reference[:, 2:] = self.leader.velocity(times)
+            if self.neighbours:
+                if team is None:
+                    raise ValueError("a controller with neighbours needs the team's predictions")
+                targets[:] = team.positions[self._neighbour_index, 1:].transpose(1, 0, 2)
+                targets += self._formation_shift
         G, h = buf["G"], buf["h"]
         t_vo = time.perf_counter()
         if rows is None:
             rows = self.oca_rows_along(Xg, obstacles, team)
-        self._vo_time = time.perf_counter() - t_vo
         used = 0 if rows is None else rows["normals"].shape[1]
         if used < buf.get("used", 0):  # sources removed since the last step: inert again
             G[:, used:] = 0.0
             h[:, used:] = 1.0
         buf["used"] = used
         if rows is not None:
-            normals = rows["normals"]
-            Gu = np.matmul(normals, Jw)
-            G[:, :used] = Gu
-            # n . (w(x̄) + J (x - x̄)) <= offset  ->  (n J) x <= offset - n . w(x̄) + (n J) x̄
-            h[:, :used] = (
-                rows["offsets"]
-                + np.matmul(Gu, x_next[:, :, None])[:, :, 0]
-                - np.matmul(normals, w_next[:, :, None])[:, :, 0]
-            )
             first = min(s.vo_steps, s.horizon)
+            # n . (w(x̄) + J (x - x̄)) <= offset  ->  (n J) x <= offset - n . e
+            oca_stage_rows(rows["normals"], rows["offsets"], C, e, first, G, h)
             if first < s.horizon:
                 self._separation_rows(G, h, first, used, Xg, x_next, obstacles, team)
+        self._vo_time = time.perf_counter() - t_vo
         stage = StageData(x0, A, B, c, C, e, reference, targets, G, h)
         return stage, rows
 
@@ -326,84 +395,28 @@ class VOMPCController:
         other disc's body radius plus this robot's safety radius).
         """
         s = self.settings
-        N, dt = s.horizon, s.dt
-        n_obs, others = self._row_sources(obstacles, team)
-        used = n_obs + others.size
-        centres = np.empty((N, used, 2))
-        radius = np.empty(used)
-        if n_obs:
-            lead = dt * buf_steps0(N + 1)[1:]
-            centres[:, :n_obs] = (
-                obstacles.positions[None] + lead[:, None, None] * (obstacles.velocities[None])
-            )
-            radius[:n_obs] = obstacles.radii
-        if others.size:
-            centres[:, n_obs:] = team.positions[others, 1 : N + 1].transpose(1, 0, 2)
-            radius[n_obs:] = team.radii[others]
-        radius += self.safety_radius
-        return centres, radius
-
-    def _disc_centres_now(self, obstacles: Obstacles, team: TeamPlan | None, used: int):
-        """`(M, 2)` centres [m] of the sources at the step's time (as `separation_discs`)."""
-        n_obs = len(obstacles) if self.settings.avoid_obstacles else 0
-        out = np.empty((used, 2))
-        out[:n_obs] = obstacles.positions[:n_obs]
-        if used > n_obs:
-            out[n_obs:] = team.positions[self._others(team.n_robots), 0]
-        return out
+        src = self._row_sources(obstacles, team)
+        centres = disc_centres(obstacles, team, src, s.horizon + 1, s.dt)[1:]
+        return centres, src.radius
 
     def _separation_rows(self, G, h, first, used, Xg, x_next, obstacles, team) -> None:
-        r"""Rows `first..N-1`: each source's disc, linearised at the guessed position.
-
-        The separation $\|p_{k+1} - o_{k+1}\| \ge r$ is replaced by its tangent half-plane
-        at the guess $\bar p_{k+1}$: $n^T p_{k+1} \ge n^T o_{k+1} + r$ with
-        $n = (\bar p_{k+1} - o_{k+1}) / \|\bar p_{k+1} - o_{k+1}\|$, a convex inner
-        approximation of the outside of the disc, exact at the guess (`separation_discs`).
-        """
-        centres, radius = self.separation_discs(obstacles, team)
-        o = centres[first:]
-        d = x_next[first:, None, :2] - o
-        # Between two samples the relative position moves along a straight chord; one that
-        # ends on the circle of radius r' dips to sqrt(r'^2 - (L/2)^2) from the centre, L
-        # its length across the line of sight. With r'^2 = r^2 + (L/2)^2 (L from the
-        # guess) the rows hold between the samples too.
-        now = self._disc_centres_now(obstacles, team, used)
-        previous = np.concatenate([now[None], centres[:-1]])[first:]
-        move = d - (Xg[first:, None, :2] - previous)
-        dist0 = np.sqrt(np.sum(d * d, axis=-1))
-        along = np.sum(move * d, axis=-1) / np.where(dist0 > MIN_SCALE, dist0, 1.0)
-        across = np.maximum(np.sum(move * move, axis=-1) - along * along, 0.0)
-        radius = np.sqrt(radius[None] ** 2 + 0.25 * across)
-        dist = np.sqrt(np.sum(d * d, axis=-1))
-        tiny = dist < MIN_SCALE
-        dist[tiny] = 1.0
-        n = d / dist[..., None]
-        n[tiny] = (1.0, 0.0)  # a guess on the centre: any direction is a tangent
-        point = o + radius[..., None] * n  # the tangent point on the inflated circle
-        a = self.settings.passing_angle
-        # a disc closing in along the line of sight (head on, or from behind faster than the
-        # robot) gives the plain tangent no first-order reason to step aside: those rows are
-        # turned clockwise about the tangent point, as the OCA rows are turned to pass on the
-        # right; rows of a crossing disc stay tangents
-        closing = (along < 0.0) & (across < 0.25 * along * along)
-        if a > 0 and np.any(closing):
-            c, sn = math.cos(a), math.sin(a)
-            turned = np.stack(
-                [c * n[..., 0] + sn * n[..., 1], -sn * n[..., 0] + c * n[..., 1]], axis=-1
-            )
-            n = np.where(closing[..., None], turned, n)
-        G[first:, :used, :] = 0.0
-        G[first:, :used, :2] = -n
-        h[first:, :used] = -np.einsum("kmi,kmi->km", n, point)
+        """Rows `first..N-1`: each source's disc linearised at the guess (`separation_rows`)."""
+        s = self.settings
+        separation_rows(
+            first,
+            Xg[:, :2],
+            x_next[:, :2],
+            obstacles,
+            team,
+            self._row_sources(obstacles, team),
+            G,
+            h,
+            dt=s.dt,
+            passing_angle=s.passing_angle,
+        )
 
     def _sources(self, obstacles: Obstacles, team: TeamPlan | None) -> list[tuple[str, int]]:
-        s = self.settings
-        out = []
-        if s.avoid_obstacles:
-            out += [("obstacle", j) for j in range(len(obstacles))]
-        if s.avoid_robots and team is not None:
-            out += [("robot", j) for j in range(team.n_robots) if j != self.index]
-        return out
+        return list(self._row_sources(obstacles, team).sources)
 
     def oca_rows_along(self, guess: np.ndarray, obstacles: Obstacles, team: TeamPlan | None):
         """The OCA rows of a step, `(N, used)`, from guessed states (eq. 13 along the horizon).
@@ -413,77 +426,50 @@ class VOMPCController:
         velocity, robots from their broadcast plans), turned by `passing_angle`. Returns
         `None` without sources, else a mapping with `normals (N, M, 2)`, `offsets (N, M)`
         (the rows `normal @ v <= offset` on the world velocity of state `k + 1`), `escape`,
-        `inside`, `v_rel`, `p_rel`, `radius (M,)` and `sources`.
+        `inside`, `v_rel`, `p_rel`, `radius (M,)` and `sources`
+        (`vompc_edu.rows.oca_rows_along`, one compiled call).
         """
         Xg = np.asarray(guess, dtype=float)
         s = self.settings
-        N, dt = s.horizon, s.dt
-        n_obs, others = self._row_sources(obstacles, team)
-        n_rob = others.size
-        used = n_obs + n_rob
-        if not used:
+        src = self._row_sources(obstacles, team)
+        if not src.count:
             return None
-        p_a = Xg[:, None, :2]
-        v_a = self.model.world_velocity(Xg, check=False)[:, None, :]
-        p_b = np.empty((N, used, 2))
-        v_b = np.empty((N, used, 2))
-        radius = np.empty(used)
-        resp = np.empty(used)
-        if n_obs:
-            lead = dt * buf_steps0(N)
-            np.multiply(lead[:, None, None], obstacles.velocities[None], out=p_b[:, :n_obs])
-            p_b[:, :n_obs] += obstacles.positions[None]
-            v_b[:, :n_obs] = obstacles.velocities[None]
-            radius[:n_obs] = obstacles.radii
-            resp[:n_obs] = s.obstacle_responsibility
-        if n_rob:
-            p_b[:, n_obs:] = team.positions[others, :N].transpose(1, 0, 2)
-            v_b[:, n_obs:] = team.velocities[others, :N].transpose(1, 0, 2)
-            radius[n_obs:] = team.radii[others]
-            resp[n_obs:] = s.robot_responsibility
-        radius += self.safety_radius
-        tie = np.ones(used)
-        if n_rob:  # opposite for the two robots of a pair: coincident ones part, not drift
-            tie[n_obs:] = np.where(others > self.index, 1.0, -1.0)
-        rows = oca_rows(p_a, v_a, p_b, v_b, radius, s.tau, dt, resp, tie=tie, validate=False)
-        normals, offsets = rows.normals, rows.offsets
-        if s.passing_angle > 0:
-            # turn each line counterclockwise about its boundary point v_a + r u
-            c, sn = math.cos(s.passing_angle), math.sin(s.passing_angle)
-            turned = np.empty_like(normals)
-            turned[..., 0] = c * normals[..., 0] - sn * normals[..., 1]
-            turned[..., 1] = sn * normals[..., 0] + c * normals[..., 1]
-            point = v_a + resp[None, :, None] * rows.u
-            normals, offsets = turned, np.einsum("kmi,kmi->km", turned, point)
-        sources = [("obstacle", j) for j in range(n_obs)]
-        if n_rob:
-            sources += [("robot", int(j)) for j in others]
-        return {
-            "normals": normals,
-            "offsets": offsets,
-            "escape": rows.u,
-            "inside": rows.inside,
-            "v_rel": v_a - v_b,
-            "p_rel": p_b - p_a,
-            "radius": radius,
-            "sources": tuple(sources),
-        }
+        v_a = self.model.world_velocity(Xg, check=False)
+        return oca_rows_along(
+            Xg[:, :2],
+            v_a,
+            obstacles,
+            team,
+            src,
+            tau=s.tau,
+            dt=s.dt,
+            passing_angle=s.passing_angle,
+        )
 
-    def _row_sources(self, obstacles: Obstacles, team: TeamPlan | None):
-        """`(obstacles with rows, indices (k,) of the other robots with rows)`."""
+    def _row_sources(self, obstacles: Obstacles, team: TeamPlan | None) -> RowSources:
+        """The step's `RowSources` (reused while the discs' count and radii stay)."""
         s = self.settings
-        n_obs = len(obstacles) if s.avoid_obstacles else 0
-        if s.avoid_robots and team is not None and team.n_robots > 1:
-            return n_obs, self._others(team.n_robots)
-        return n_obs, _NO_ROBOTS
-
-    def _others(self, n_robots: int) -> np.ndarray:
-        if getattr(self, "_others_key", None) != n_robots:
-            self._others_cache = np.array(
-                [j for j in range(n_robots) if j != self.index], dtype=int
+        key = (
+            obstacles.radii.tobytes() if s.avoid_obstacles else b"",
+            None if team is None or not s.avoid_robots else team.radii.tobytes(),
+            s.avoid_obstacles,
+            s.avoid_robots,
+            s.obstacle_responsibility,
+            s.robot_responsibility,
+        )
+        if getattr(self, "_sources_key", None) != key:
+            self._sources_cache = row_sources(
+                obstacles,
+                team,
+                index=self.index,
+                safety_radius=self.safety_radius,
+                avoid_obstacles=s.avoid_obstacles,
+                avoid_robots=s.avoid_robots,
+                obstacle_responsibility=s.obstacle_responsibility,
+                robot_responsibility=s.robot_responsibility,
             )
-            self._others_key = n_robots
-        return self._others_cache
+            self._sources_key = key
+        return self._sources_cache
 
     # ---------------------------------------------------------------------- solve
 
@@ -575,7 +561,7 @@ class VOMPCController:
                 break  # no time for another linearisation: keep the last iteration's plan
             t0 = time.perf_counter()
             keep = rows if iteration and s.freeze_rows else None
-            stage, rows = self._stage(x0, t, Xg, Ug, obstacles, team, keep)
+            stage, rows = self._stage(x0, t, Xg, Ug, obstacles, team, keep, not iteration)
             build_time += time.perf_counter() - t0
             vo_time += self._vo_time
             sol = self.solver.solve(stage, **budget())
@@ -616,13 +602,16 @@ class VOMPCController:
             else:
                 change = np.inf if solution is None else float(np.max(np.abs(sol.U - solution.U)))
             solution = sol
+            if change < s.iteration_tol or iteration == s.max_iterations - 1:
+                break
             Ug = sol.U.copy()
+            if globalised:  # the line search's plan is already the rollout of its inputs
+                Xg = sol.X[:-1].copy()
+                continue
             Xg = self._rollout_guess(x0, Ug) if s.guess == "rollout" else None
             if Xg is None:
                 Xg = sol.X[:-1].copy()
                 Xg[0] = x0
-            if change < s.iteration_tol:
-                break
         if solution is not None:
             self._plan_shifts = 0
             X, U = solution.X, solution.U
@@ -677,6 +666,56 @@ class VOMPCController:
 
     def _merit(self, x0, U, stage: StageData, rows, discs) -> tuple[float, np.ndarray]:
         r"""Exact-penalty merit of the inputs `U`: `(value, states (N+1, nx))`.
+
+        The cost of `vompc_edu.settings` on the nonlinear rollout from `x0` (exact world
+        velocity), plus $\rho \sum e + \frac{\sigma}{2} \sum e^2$ over the excess
+        $e = \max(0, \cdot)$ of every avoidance row: the step's OCA half-planes on the
+        exact world velocity of steps `1..vo_steps`, and the exact separation
+        $r - \|p_k - o_k\|$ beyond. This is the function whose local minimum the
+        iterated QPs approach; the line search only accepts steps that lower it. One
+        compiled rollout (with the world velocities) and one compiled sum
+        (`_merit_numpy` is the same in numpy).
+        """
+        s, st = self.settings, self.structure
+        w, N = s.weights, s.horizon
+        U = np.ascontiguousarray(U, dtype=np.float64)
+        X = np.empty((N + 1, st.nx))
+        v = np.empty((N, 2))
+        if not self.model.rollout_into(x0, U, s.dt, self.substeps or self.model.substeps, X, v):
+            return math.inf, X
+        if rows is None:
+            normals, offsets, first = _NO_ROWS_3, _NO_ROWS_2, 0
+            centres, radius = _NO_ROWS_3, _NO_RADII
+        else:
+            normals, offsets = rows["normals"], rows["offsets"]
+            first = min(s.vo_steps, N)
+            centres, radius = discs if first < N else (_NO_ROWS_3, _NO_RADII)
+        value = _merit_kernel(
+            X,
+            v,
+            U,
+            stage.reference,
+            stage.neighbour_targets,
+            st.regularisation,
+            w.position,
+            w.velocity,
+            w.terminal,
+            w.formation,
+            w.regularisation,
+            w.input,
+            w.slack,
+            w.slack_quadratic,
+            normals,
+            offsets,
+            first,
+            centres,
+            radius,
+            rows is not None,
+        )
+        return value, X
+
+    def _merit_numpy(self, x0, U, stage: StageData, rows, discs) -> tuple[float, np.ndarray]:
+        r"""`_merit` in numpy: the oracle of its compiled form.
 
         The cost of `vompc_edu.settings` on the nonlinear rollout from `x0` (exact world
         velocity), plus $\rho \sum e + \frac{\sigma}{2} \sum e^2$ over the excess

@@ -37,10 +37,12 @@ subject to $G z \le h$, $A z = b$, $lb \le z \le ub$.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
+from numba import njit
 
 from vompc_edu.settings import CostWeights
 
@@ -210,7 +212,25 @@ class _TrackingTargets:
         self.weights.setflags(write=False)
 
     def __call__(self, stage: StageData) -> tuple[np.ndarray, np.ndarray, float]:
-        """`(W (N,4), t (N,4), const)` for one step."""
+        """`(W (N,4), t (N,4), const)` for one step (`t` is a buffer of this object)."""
+        if self.w_f <= 0:
+            return self.weights, stage.reference, 0.0
+        if not hasattr(self, "_target"):
+            self._target = np.empty_like(stage.reference)
+        const = _targets_kernel(
+            stage.reference,
+            stage.neighbour_targets,
+            self.share_r[:, 0],
+            self.share_q[:, 0],
+            self.w_p,
+            self.total,
+            self.w_f,
+            self._target,
+        )
+        return self.weights, self._target, const
+
+    def numpy(self, stage: StageData) -> tuple[np.ndarray, np.ndarray, float]:
+        """`__call__` in numpy: the oracle of its compiled form."""
         if self.w_f <= 0:
             return self.weights, stage.reference, 0.0
         ref = stage.reference
@@ -223,6 +243,24 @@ class _TrackingTargets:
             - self.total @ np.einsum("ki,ki->k", target[:, :2], target[:, :2])
         )
         return self.weights, target, const
+
+
+@njit(cache=True, error_model="numpy")
+def _targets_kernel(ref, q, share_r, share_q, w_p, total, w_f, target):
+    """`_TrackingTargets` of one step into `target (N, 4)`; returns the constant."""
+    const = 0.0
+    for k in range(ref.shape[0]):
+        for i in range(2):
+            qs = 0.0
+            for j in range(q.shape[1]):
+                qs += q[k, j, i]
+                const += w_f * q[k, j, i] * q[k, j, i]
+            t = share_r[k] * ref[k, i] + share_q[k] * qs
+            target[k, i] = t
+            const += w_p[k] * ref[k, i] * ref[k, i] - total[k] * t * t
+        target[k, 2] = ref[k, 2]
+        target[k, 3] = ref[k, 3]
+    return const
 
 
 def _sum_is_finite(*arrays) -> bool:
@@ -254,6 +292,8 @@ class QuadraticProgram:
     constant: float = 0.0
     form: str = "sparse"
     layout: dict[str, slice] = field(default_factory=dict)
+    finite: bool | None = None
+    """Whether every entry is finite, when the assembler already knows (else tested)."""
 
     @property
     def n(self) -> int:
@@ -282,6 +322,8 @@ class QuadraticProgram:
         Tested on sums, which a NaN or inf entry makes non-finite; finite entries above
         about 1e307 could overflow a sum and be reported too, which no QP here contains.
         """
+        if self.finite is not None:
+            return self.finite
         if not _sum_is_finite(self.P, self.q, self.G, self.h, self.A, self.b):
             return False
         return not (np.isnan(self.lb.sum()) or np.isnan(self.ub.sum()))
@@ -327,12 +369,20 @@ class _Pattern:
         if m.nnz != rows.size:
             raise AssertionError("duplicate entries in a sparsity pattern")
         self.perm = m.data.astype(np.int64) - 1
+        self.position = np.argsort(self.perm)
+        """Where entry `i` (in the order given) lives in the CSC data array."""
         m.data = np.zeros(m.nnz)
         self.matrix = m
 
     def fill(self, values: np.ndarray) -> sp.csc_matrix:
         self.matrix.data[:] = values[self.perm]
         return self.matrix
+
+    def filled(self, values: np.ndarray) -> sp.csc_matrix:
+        """A new matrix of the pattern holding `values` (the pattern's own is untouched)."""
+        m = self.matrix.copy()
+        m.data = values[self.perm]
+        return m
 
 
 def _block_entries(
@@ -342,6 +392,68 @@ def _block_entries(
     r = row0[:, None, None] + np.arange(nr)[None, :, None] + np.zeros(nc, dtype=int)[None, None, :]
     c = col0[:, None, None] + np.zeros(nr, dtype=int)[None, :, None] + np.arange(nc)[None, None, :]
     return r.reshape(-1), c.reshape(-1)
+
+
+@njit(cache=True, error_model="numpy")
+def _sparse_kernel(
+    x0, A, B, c, C, e, W, target, reg2, G, P_data, P_pos, q, A_data, A_pos, b, G_data, G_pos
+):
+    """The step-dependent entries of `SparseAssembler.assemble`, straight into CSC data.
+
+    `*_pos[i]` is where entry `i` of the pattern's given order lives in the data array.
+    Returns the cost's constant (the tracking residual at `x = 0`).
+    """
+    N, nx, nu = B.shape[0], B.shape[1], B.shape[2]
+    M = G.shape[1]
+    const = 0.0
+    idx = 0
+    for k in range(N):
+        # P: 2 C' W C + regularisation, a dense nx x nx block per step (C order)
+        for i in range(nx):
+            for j in range(nx):
+                acc = 0.0
+                for r in range(4):
+                    acc += C[k, r, i] * W[k, r] * C[k, r, j]
+                acc *= 2.0
+                if i == j:
+                    acc += reg2[i]
+                P_data[P_pos[idx]] = acc
+                idx += 1
+        for j in range(nx):
+            acc = 0.0
+            for r in range(4):
+                acc += W[k, r] * C[k, r, j] * (e[k, r] - target[k, r])
+            q[k * nx + j] = 2.0 * acc
+        for r in range(4):
+            d = e[k, r] - target[k, r]
+            const += W[k, r] * d * d
+    # A: identity (constant), then -A_k (k >= 1) and -B_k; b = c with A_0 x0 in front
+    idx = N * nx
+    for k in range(1, N):
+        for i in range(nx):
+            for j in range(nx):
+                A_data[A_pos[idx]] = -A[k, i, j]
+                idx += 1
+    for k in range(N):
+        for i in range(nx):
+            for j in range(nu):
+                A_data[A_pos[idx]] = -B[k, i, j]
+                idx += 1
+    for k in range(N):
+        for i in range(nx):
+            b[k * nx + i] = c[k, i]
+    for i in range(nx):
+        acc = 0.0
+        for j in range(nx):
+            acc += A[0, i, j] * x0[j]
+        b[i] += acc
+    idx = 0
+    for k in range(N):
+        for m in range(M):
+            for j in range(nx):
+                G_data[G_pos[idx]] = G[k, m, j]
+                idx += 1
+    return const
 
 
 class SparseAssembler:
@@ -385,9 +497,54 @@ class SparseAssembler:
         self._q[self.layout["s"]] = st.weights.slack
         self._reg = 2.0 * st.weights.regularisation * st.regularisation
         self._targets = _TrackingTargets(st)
+        self._b = np.zeros(nX)
+        # the constant entries (input and slack diagonal, identity, slack columns) once
+        self._P.matrix.data[self._P.position[N * nx * nx :]] = self._P_diag
+        self._A.matrix.data[self._A.position[:nX]] = self._A_eye
+        self._G.matrix.data[self._G.position[N * M * nx :]] = self._G_slack
 
     def assemble(self, stage: StageData) -> QuadraticProgram:
-        """Write this step's values into the fixed pattern."""
+        """Write this step's values into the fixed pattern (one compiled call).
+
+        The matrices are the assembler's buffers, rewritten by the next call.
+        """
+        W, t, const = self._targets(stage)
+        const += _sparse_kernel(
+            stage.x0,
+            stage.A,
+            stage.B,
+            stage.c,
+            stage.C,
+            stage.e,
+            W,
+            t,
+            self._reg,
+            stage.G,
+            self._P.matrix.data,
+            self._P.position,
+            self._q,
+            self._A.matrix.data,
+            self._A.position,
+            self._b,
+            self._G.matrix.data,
+            self._G.position,
+        )
+        return QuadraticProgram(
+            self._P.matrix,
+            self._q,
+            self._G.matrix,
+            stage.h.reshape(-1),
+            self._A.matrix,
+            self._b,
+            self.lb,
+            self.ub,
+            const,
+            self.form,
+            self.layout,
+        )
+
+    def assemble_numpy(self, stage: StageData) -> QuadraticProgram:
+        """`assemble` in numpy, on copies of the patterns: the oracle of the compiled form."""
         st = self.structure
         W, t, const = self._targets(stage)
         C = stage.C
@@ -395,16 +552,16 @@ class SparseAssembler:
         Pxx = 2.0 * np.matmul(C.transpose(0, 2, 1), WC)
         Pxx[:, np.arange(st.nx), np.arange(st.nx)] += self._reg
         resid = stage.e - t
-        q = self._q
+        q = self._q.copy()
         q[self.layout["x"]] = 2.0 * np.einsum("kij,ki->kj", WC, resid).reshape(-1)
         const += float(np.sum(W * resid**2))
-        P = self._P.fill(np.concatenate([Pxx.reshape(-1), self._P_diag]))
-        A = self._A.fill(
+        P = self._P.filled(np.concatenate([Pxx.reshape(-1), self._P_diag]))
+        A = self._A.filled(
             np.concatenate([self._A_eye, -stage.A[1:].reshape(-1), -stage.B.reshape(-1)])
         )
         b = stage.c.reshape(-1).copy()
         b[: st.nx] += stage.A[0] @ stage.x0
-        G = self._G.fill(np.concatenate([stage.G.reshape(-1), self._G_slack]))
+        G = self._G.filled(np.concatenate([stage.G.reshape(-1), self._G_slack]))
         return QuadraticProgram(
             P, q, G, stage.h.reshape(-1), A, b, self.lb, self.ub, const, self.form, self.layout
         )
@@ -416,6 +573,230 @@ class SparseAssembler:
         X[0] = stage.x0
         X[1:] = z[self.layout["x"]].reshape(st.horizon, st.nx)
         return X, z[self.layout["u"]].reshape(st.horizon, st.nu), z[self.layout["s"]].copy()
+
+
+@njit(cache=True, error_model="numpy")
+def _condensed_kernel(
+    x0,
+    A,
+    B,
+    c,
+    C,
+    e,
+    W,
+    target,
+    reg_w,
+    input_diag,
+    M,
+    T,
+    S,
+    sv,
+    P,
+    q,
+    G_rows,
+    h_rows,
+    G,
+    h,
+    H_soft,
+    A_soft,
+    b_soft,
+):
+    r"""`CondensedAssembler.assemble` in one pass: the same matrices as its numpy form.
+
+    Forward, the prediction matrices `T[k] = [F_k | Gamma_k]` (`propagate`; zero beyond
+    column `1 + nu (k + 1)` by causality) and the OCA rows on the inputs. Backward, the
+    cost-to-go of the state cost $x_{k+1}^T Q_k x_{k+1} + 2 g_k^T x_{k+1}$ with
+    $Q_k = C_k^T W_k C_k + \mathrm{diag}(r)$, $g_k = C_k^T W_k (e_k - t_k)$:
+    $S_k = Q_k + A_{k+1}^T S_{k+1} A_{k+1}$ and $s_k = Q_k F_k + g_k + A_{k+1}^T s_{k+1}$,
+    so that the Hessian blocks are $H_{ij} = 2\, \Gamma_{j,i}^T S_j B_j$ ($i \le j$) and
+    the gradient blocks $q_i = 2 B_i^T s_i$: $O(N^2 n_x n_u^2)$ instead of the
+    $O(N^3 n_u^2)$ of forming $\Gamma^T Q \Gamma$. Returns the cost's constant and whether
+    every entry written is finite.
+    """
+    N, nx, nu = B.shape[0], B.shape[1], B.shape[2]
+    nU = N * nu
+    # forward: T and the rows
+    for k in range(N):
+        L = 1 + nu * (k + 1)
+        if k == 0:
+            for i in range(nx):
+                acc = c[0, i]
+                for j in range(nx):
+                    acc += A[0, i, j] * x0[j]
+                T[0, i, 0] = acc
+        else:
+            prev = L - nu
+            for i in range(nx):
+                for col in range(prev):
+                    acc = 0.0
+                    for j in range(nx):
+                        acc += A[k, i, j] * T[k - 1, j, col]
+                    T[k, i, col] = acc
+                T[k, i, 0] += c[k, i]
+        for i in range(nx):
+            for j in range(nu):
+                T[k, i, L - nu + j] = B[k, i, j]
+        for m in range(M):
+            rr = k * M + m
+            for col in range(L):
+                acc = 0.0
+                for j in range(nx):
+                    acc += G[k, m, j] * T[k, j, col]
+                if col == 0:
+                    h_rows[rr] = h[k, m] - acc
+                else:
+                    G_rows[rr, col - 1] = acc
+    # backward: cost-to-go S_k, s_k; Hessian column blocks j and gradient blocks
+    const = 0.0
+    Q = np.empty((nx, nx))
+    g = np.empty(nx)
+    SB = np.empty((nx, nu))
+    tmp = np.empty((nx, nx))
+    for k in range(N - 1, -1, -1):
+        for i in range(nx):
+            for j in range(nx):
+                acc = 0.0
+                for r in range(4):
+                    acc += C[k, r, i] * W[k, r] * C[k, r, j]
+                Q[i, j] = acc
+            Q[i, i] += reg_w[i]
+        for i in range(nx):
+            acc = 0.0
+            for r in range(4):
+                acc += C[k, r, i] * W[k, r] * (e[k, r] - target[k, r])
+            g[i] = acc
+        for r in range(4):
+            d = e[k, r] - target[k, r]
+            const += W[k, r] * d * d
+        # the constant part of step k: F' Q F + 2 g' F
+        for i in range(nx):
+            fi = T[k, i, 0]
+            acc = 2.0 * g[i]
+            for j in range(nx):
+                acc += Q[i, j] * T[k, j, 0]
+            const += fi * acc
+        if k == N - 1:
+            for i in range(nx):
+                for j in range(nx):
+                    S[i, j] = Q[i, j]
+                acc = g[i]
+                for j in range(nx):
+                    acc += Q[i, j] * T[k, j, 0]
+                sv[i] = acc
+        else:
+            # S <- Q + A_{k+1}^T S A_{k+1};  s <- Q F_k + g + A_{k+1}^T s
+            for i in range(nx):
+                for j in range(nx):
+                    acc = 0.0
+                    for m in range(nx):
+                        acc += S[i, m] * A[k + 1, m, j]
+                    tmp[i, j] = acc
+            for i in range(nx):
+                for j in range(nx):
+                    acc = Q[i, j]
+                    for m in range(nx):
+                        acc += A[k + 1, m, i] * tmp[m, j]
+                    S[i, j] = acc
+            for i in range(nx):
+                acc = g[i]
+                for j in range(nx):
+                    acc += Q[i, j] * T[k, j, 0] + A[k + 1, j, i] * sv[j]
+                tmp[0, i] = acc
+            for i in range(nx):
+                sv[i] = tmp[0, i]
+        # SB = S_k B_k; H_ij = 2 Gamma_{k,i}^T S_k B_k for every i <= k (j = k)
+        for i in range(nx):
+            for b in range(nu):
+                acc = 0.0
+                for m in range(nx):
+                    acc += S[i, m] * B[k, m, b]
+                SB[i, b] = acc
+        cj = nu * k
+        for col in range(nu * (k + 1)):
+            for b in range(nu):
+                acc = 0.0
+                for m in range(nx):
+                    acc += T[k, m, 1 + col] * SB[m, b]
+                v = 2.0 * acc
+                P[col, cj + b] = v
+                P[cj + b, col] = v
+        for b in range(nu):
+            acc = 0.0
+            for m in range(nx):
+                acc += B[k, m, b] * sv[m]
+            q[cj + b] = 2.0 * acc
+    for a in range(nU):
+        P[a, a] += input_diag
+    # DAQP's soft-row form: the input block of P, the input columns of the rows, their h
+    nUb = b_soft.shape[0] - G_rows.shape[0]
+    if H_soft.shape[0] == nU:
+        for a in range(nU):
+            for b in range(nU):
+                H_soft[a, b] = P[a, b]
+        for r in range(G_rows.shape[0]):
+            b_soft[nUb + r] = h_rows[r]
+            for col in range(nU):
+                A_soft[r, col] = G_rows[r, col]
+    # one finiteness test of everything written: a NaN or inf makes the sum non-finite
+    total = const
+    for a in range(nU):
+        total += q[a]
+        for b in range(nU):
+            total += P[a, b]
+    for r in range(G_rows.shape[0]):
+        total += h_rows[r]
+        for col in range(nU):
+            total += G_rows[r, col]
+    return const, math.isfinite(total)
+
+
+@njit(cache=True, error_model="numpy")
+def _condensed_check(H, f, A, h, slack_col, n_inputs, w_slack, w_slack_quadratic, lb, ub, z):
+    """`(objective without its constant, largest violation, max |h|, z finite)`, condensed.
+
+    From the input blocks (the slack block is diagonal, each row has one slack column):
+    `O(n_u^2 + rows n_u)` instead of the dense `O(n^2)`.
+    """
+    nU = n_inputs
+    finite = True
+    worst = 0.0
+    for i in range(z.shape[0]):
+        finite &= math.isfinite(z[i])
+        worst = max(worst, lb[i] - z[i], z[i] - ub[i])
+    value = 0.0
+    for a in range(nU):
+        acc = 0.0
+        for b in range(nU):
+            acc += H[a, b] * z[b]
+        value += z[a] * (0.5 * acc + f[a])
+    for i in range(nU, z.shape[0]):
+        value += z[i] * (w_slack + 0.5 * w_slack_quadratic * z[i])
+    scale = 0.0
+    for r in range(A.shape[0]):
+        acc = -z[nU + slack_col[r]]
+        for i in range(nU):
+            acc += A[r, i] * z[i]
+        worst = max(worst, acc - h[r])
+        scale = max(scale, abs(h[r]))
+    return value, worst, scale, finite
+
+
+@njit(cache=True, error_model="numpy")
+def dense_violation(G, h, lb, ub, z):
+    """`(largest violation of G z <= h and lb <= z <= ub, max |h|, z finite)`, dense `G`."""
+    finite = True
+    worst = 0.0
+    for i in range(z.shape[0]):
+        finite &= math.isfinite(z[i])
+        worst = max(worst, lb[i] - z[i], z[i] - ub[i])
+    scale = 0.0
+    for r in range(G.shape[0]):
+        acc = 0.0
+        for i in range(G.shape[1]):
+            acc += G[r, i] * z[i]
+        worst = max(worst, acc - h[r])
+        scale = max(scale, abs(h[r]))
+    return worst, scale, finite
 
 
 class CondensedAssembler:
@@ -454,6 +835,17 @@ class CondensedAssembler:
         self._q[nU:] = st.weights.slack
         self._G = np.zeros((N * M, self.n))
         self._G[np.arange(N * M), nU + st.slack_columns()] = -1.0
+        self._h = np.zeros(N * M)
+        self._slack_col = np.ascontiguousarray(st.slack_columns(), dtype=np.int64)
+        # DAQP's soft-row problem (`soft`), written by the same kernel
+        self._H_soft = np.zeros((nU, nU))
+        self._A_soft = np.zeros((N * M, nU))
+        self._bu_soft = np.concatenate([np.tile(st.input_bound, N), np.zeros(N * M)])
+        self._bl_soft = np.concatenate([-np.tile(st.input_bound, N), np.full(N * M, -1e30)])
+        self._reg_state = st.weights.regularisation * st.regularisation
+        """`(nx,)` weight of every state's regularisation (0 where none)."""
+        self._S = np.zeros((nx, nx))
+        self._s = np.zeros(nx)
         self.lb = np.concatenate([np.tile(-st.input_bound, N), np.zeros(nS)])
         self.ub = np.concatenate([np.tile(st.input_bound, N), np.full(nS, np.inf)])
 
@@ -473,7 +865,56 @@ class CondensedAssembler:
         return T
 
     def assemble(self, stage: StageData) -> QuadraticProgram:
-        """Propagate, then form the dense Hessian, gradient and OCA rows."""
+        """Propagate, then form the dense Hessian, gradient and OCA rows (one compiled call).
+
+        The matrices are the assembler's buffers, rewritten by the next call.
+        """
+        W, t, const = self._targets(stage)
+        gram00, finite = _condensed_kernel(
+            stage.x0,
+            stage.A,
+            stage.B,
+            stage.c,
+            stage.C,
+            stage.e,
+            W,
+            t,
+            self._reg_state,
+            self._input_diag,
+            self.structure.slots,
+            self._T,
+            self._S,
+            self._s,
+            self._P,
+            self._q,
+            self._G,
+            self._h,
+            stage.G,
+            stage.h,
+            self._H_soft,
+            self._A_soft,
+            self._bu_soft,
+        )
+        return QuadraticProgram(
+            self._P,
+            self._q,
+            self._G,
+            self._h,
+            None,
+            None,
+            self.lb,
+            self.ub,
+            const + gram00,
+            self.form,
+            self.layout,
+            finite=finite,
+        )
+
+    def assemble_numpy(self, stage: StageData) -> QuadraticProgram:
+        """`assemble` in numpy: propagate, then form the dense Hessian, gradient and OCA rows.
+
+        The oracle of the compiled `assemble`; its arrays are fresh (not the buffers).
+        """
         st = self.structure
         N, M, nU = st.horizon, st.slots, st.n_inputs
         W, t, const = self._targets(stage)
@@ -488,19 +929,53 @@ class CondensedAssembler:
         R = np.concatenate(rows) if len(rows) > 1 else rows[0]
         w = np.concatenate(weights) if len(weights) > 1 else weights[0]
         gram = R.T @ (w[:, None] * R)
-        P = self._P
+        P = self._P.copy()
         P[:nU, :nU] = 2.0 * gram[1:, 1:]
         P[np.arange(nU), np.arange(nU)] += self._input_diag
-        q = self._q
+        q = self._q.copy()
         q[:nU] = 2.0 * gram[0, 1:]
         const += float(gram[0, 0])
         GT = np.matmul(stage.G, T)
-        G = self._G
+        G = self._G.copy()
         G[:, :nU] = GT[:, :, 1:].reshape(N * M, nU)
         h = stage.h.reshape(-1) - GT[:, :, 0].reshape(-1)
         return QuadraticProgram(
             P, q, G, h, None, None, self.lb, self.ub, const, self.form, self.layout
         )
+
+    def check(self, qp: QuadraticProgram, z: np.ndarray) -> tuple[float, float, float, bool]:
+        """`(objective, largest violation, max |h|, finite)` of `z` on this assembler's QP.
+
+        The same numbers as `QuadraticProgram.objective` and `residuals`, from the blocks
+        (one compiled call); `qp` must be this assembler's last `assemble`.
+        """
+        nU = self.structure.n_inputs
+        w = self.structure.weights
+        value, worst, scale, finite = _condensed_check(
+            self._H_soft,
+            self._q,
+            self._A_soft,
+            self._h,
+            self._slack_col,
+            nU,
+            w.slack,
+            w.slack_quadratic,
+            self.lb,
+            self.ub,
+            z,
+        )
+        return value + qp.constant, worst, scale, finite
+
+    @property
+    def soft(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """`(H, f, A, bupper, blower)` of the last `assemble` without the slack variables.
+
+        The input block of the problem, every OCA row on the inputs with its bounds below
+        the input box, for a solver that takes the rows as soft constraints (DAQP); buffers
+        rewritten by the next `assemble`.
+        """
+        nU = self.structure.n_inputs
+        return self._H_soft, self._q[:nU], self._A_soft, self._bu_soft, self._bl_soft
 
     def unpack(self, z: np.ndarray, stage: StageData) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """`(X (N+1, nx), U (N, nu), s (n_slack,))`; states from the last `propagate` call."""

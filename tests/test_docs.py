@@ -267,7 +267,7 @@ def viewer_controls() -> set[str]:
 def test_viewer_controls_are_read_from_the_source():
     controls = viewer_controls()
     # a plain label, a label built in a loop over the cost weights, the other module's folder
-    source = (VIEWER / "app.py").read_text()
+    source = (VIEWER / "gui.py").read_text()
     assert '"VO horizon tau [s]"' in source
     assert "MPC › VO horizon tau [s]" in controls
     assert "MPC › Weight formation" in controls

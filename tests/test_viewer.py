@@ -22,7 +22,7 @@ from vompc_edu.metrics import compute_metrics
 from vompc_edu.mpc import Obstacles
 from vompc_edu.scenario import ScenarioError, load_scenario, scenario_from_toml
 from vompc_edu.sim import SimLog, Simulation
-from vompc_edu.viewer import ViewerApp, exposure_warning, make_server, run_viewer
+from vompc_edu.viewer import ViewerApp, exposure_warning, make_server, run_viewer, start_viewer
 from vompc_edu.viewer.drawing import (
     VO_ARC_POINTS,
     halfplane_segment,
@@ -346,16 +346,19 @@ def test_every_input_field_of_the_gui_is_audited(app):
 
 
 def _raw_update(client, handle, value) -> None:
+    from vompc_edu.viewer._viser_compat import handle_uuid
+
     client.send(
-        {"type": "GuiUpdateMessage", "uuid": handle._impl.uuid, "updates": {"value": value}}
+        {"type": "GuiUpdateMessage", "uuid": handle_uuid(handle), "updates": {"value": value}}
     )
 
 
 def test_values_of_a_wrong_type_from_a_client_change_nothing_and_the_sender_sees_the_kept_one(
     app,
 ):
+    from viewer_client import HeadlessClient
+
     from vompc_edu.viewer import ViewerLoop
-    from vompc_edu.viewer.client import HeadlessClient
 
     g = app.gui
     loop = ViewerLoop(app)
@@ -481,7 +484,9 @@ def test_many_edits_do_not_grow_the_scene(app):
     if viser_count is not None:
         assert len(viser_nodes) == viser_count
     # nor viser's buffer of messages kept for browsers that connect later
-    buffer = getattr(getattr(app.server, "_websock_server", None), "_broadcast_buffer", None)
+    from vompc_edu.viewer._viser_compat import broadcast_buffer
+
+    buffer = broadcast_buffer(app.server)
     if buffer is not None:
         held, sent = len(buffer.message_from_id), app.scene.nodes.updates
         for k in range(40):
@@ -536,8 +541,9 @@ def test_two_clients_editing_one_obstacle_at_once_end_in_one_state_they_both_sho
     """Two websocket clients send crossing edits; the server, the scene and both agree."""
     import random
 
+    from viewer_client import HeadlessClient
+
     from vompc_edu.viewer import ViewerLoop
-    from vompc_edu.viewer.client import HeadlessClient
 
     g = app.gui
     j = app.selected_obstacle
@@ -812,13 +818,13 @@ def test_reset_restarts_from_the_edited_scenario(app):
 
 
 def test_a_scenario_whose_first_step_fails_is_refused_and_the_run_goes_on(app, monkeypatch):
-    import vompc_edu.viewer.app as app_module
+    import vompc_edu.viewer.jobs as jobs_module
 
     class Failing(Simulation):
         def solve(self):
             raise FloatingPointError("forced failure")
 
-    monkeypatch.setattr(app_module, "Simulation", Failing)
+    monkeypatch.setattr(jobs_module, "Simulation", Failing)
     app.gui.scenario.value = "head_on"
     app.tick()
     assert app.message.startswith("Refused: head_on with vompc: forced failure")
@@ -880,9 +886,9 @@ def test_exposure_warning_only_for_hosts_beyond_this_machine():
 
 def test_run_viewer_refuses_a_bad_scenario_before_serving():
     with pytest.raises(ScenarioError):
-        run_viewer("no_such_scenario", port=0, open_for=0.0)
+        run_viewer("no_such_scenario", port=0)
     with pytest.raises(ValueError, match="controller"):
-        run_viewer(SCENARIO, port=0, controller="nope", open_for=0.0)
+        run_viewer(SCENARIO, port=0, controller="nope")
 
 
 def test_cli_viewer_bad_scenario_is_one_line_and_exit_code_2(capsys):
@@ -892,8 +898,16 @@ def test_cli_viewer_bad_scenario_is_one_line_and_exit_code_2(capsys):
     assert "no_such_scenario" in err[0]
 
 
-def test_run_viewer_serves_and_returns_zero_and_warns_when_exposed(capsys):
-    assert run_viewer(SCENARIO, host="127.0.0.2", port=0, open_for=0.2) == 0
+def test_start_viewer_serves_and_warns_when_exposed(capsys):
+    viewer = start_viewer(SCENARIO, host="127.0.0.2", port=0)
+    try:
+        assert viewer.loop.is_alive()
+        assert viewer.hub.app is not None
+        assert viewer.hub.app.scenario.name == SCENARIO
+        assert viewer.url == f"http://127.0.0.2:{viewer.server.get_port()}"
+    finally:
+        viewer.stop()
+    assert not viewer.loop.is_alive()
     captured = capsys.readouterr()
     assert "WARNING" in captured.err
     assert "http://127.0.0.2:" in captured.out
@@ -1014,7 +1028,7 @@ def test_playing_with_a_late_solve_waits_for_it_without_blocking_the_tick(app):
 
 
 def test_a_late_scenario_load_keeps_the_session_until_it_is_ready(app, monkeypatch):
-    import vompc_edu.viewer.app as app_module
+    import vompc_edu.viewer.jobs as jobs_module
 
     app.gui.time_limit.value = 0.05
     app.tick()
@@ -1026,7 +1040,7 @@ def test_a_late_scenario_load_keeps_the_session_until_it_is_ready(app, monkeypat
             assert gate.wait(30.0)
             return super().solve()
 
-    monkeypatch.setattr(app_module, "Simulation", Held)
+    monkeypatch.setattr(jobs_module, "Simulation", Held)
     app.gui.scenario.value = "head_on"
     app.tick()
     try:
@@ -1064,7 +1078,7 @@ def _track_by_walking(app, name, first, k):
     rec = app.sim.log.records
     pts, last = [], None
     for step in range(first, k):
-        at = app._names_at[step]
+        at = app.history.names_at[step]
         if name not in at:
             last = None
             continue
@@ -1082,17 +1096,17 @@ def _track_by_walking(app, name, first, k):
 
 
 def test_obstacle_trails_kept_step_by_step_equal_the_trails_walked_again(app, monkeypatch):
-    from vompc_edu.viewer import app as app_module
+    from vompc_edu.viewer import history as history_module
 
-    monkeypatch.setattr(app_module, "TRAIL_STEPS", 12)  # the window slides within the test
+    monkeypatch.setattr(history_module, "TRAIL_STEPS", 12)  # the window slides within the test
     checked = 0
 
     def check():
         nonlocal checked
         k = app.sim.log.n_steps if app._view_k is None else app._view_k
-        first = max(0, k - app_module.TRAIL_STEPS)
-        for name in {*app._obstacle_names, *(n for at in app._names_at for n in at)}:
-            got, got_last = app._obstacle_track(name, first, k)
+        first = max(0, k - history_module.TRAIL_STEPS)
+        for name in {*app._obstacle_names, *(n for at in app.history.names_at for n in at)}:
+            got, got_last = app.history.obstacle_track(name, first, k)
             ref, ref_last = _track_by_walking(app, name, first, k)
             np.testing.assert_array_equal(got, ref)
             assert (got_last is None) == (ref_last is None)

@@ -6,6 +6,7 @@ from __future__ import annotations
 import subprocess
 import sys
 import textwrap
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -22,7 +23,8 @@ def test_cli_viewer_refuses_an_unknown_mode_and_a_zero_bound_in_one_line(capsys)
     assert "invalid choice: 'lecture'" in capsys.readouterr().err
     assert main(["viewer", "--mode", "sandbox", "--max-sandboxes", "0"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert "max sandboxes must be a positive integer" in err[-1]
+    assert len(err) == 1
+    assert "--max-sandboxes: must be at least 1, got 0" in err[-1]
 
 
 def test_a_bare_tcp_connection_logs_one_line_and_the_server_keeps_serving():
@@ -31,7 +33,7 @@ def test_a_bare_tcp_connection_logs_one_line_and_the_server_keeps_serving():
         """
         import socket, time
         from vompc_edu.viewer import make_server
-        from vompc_edu.viewer.client import HeadlessClient
+        from viewer_client import HeadlessClient
         server = make_server("127.0.0.1", 0)
         port = server.get_port()
         upgrade = b"GET / HTTP/1.1\\r\\nUpgrade: websocket\\r\\n\\r\\n"
@@ -47,8 +49,13 @@ def test_a_bare_tcp_connection_logs_one_line_and_the_server_keeps_serving():
         server.stop()
         """
     )
+    here = f"import sys; sys.path.insert(0, {str(Path(__file__).parent)!r})\n"
     out = subprocess.run(
-        [sys.executable, "-c", script], capture_output=True, text=True, timeout=120, check=True
+        [sys.executable, "-c", here + script],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=True,
     )
     lines = [line for line in out.stderr.splitlines() if "handshake" in line]
     assert len(lines) == 3, out.stderr
@@ -269,7 +276,7 @@ def _wait(predicate, timeout=20.0):
 
 
 def test_present_mode_refuses_a_watcher_edit_and_applies_the_presenter_one(hub_of):
-    from vompc_edu.viewer.client import HeadlessClient
+    from viewer_client import HeadlessClient
 
     hub = hub_of("present", passcode="424242")
     app = hub.app
@@ -307,7 +314,7 @@ def test_sandboxes_are_private_bounded_and_freed_when_their_page_leaves(hub_of):
     import tracemalloc
     import weakref
 
-    from vompc_edu.viewer.client import HeadlessClient
+    from viewer_client import HeadlessClient
 
     hub = hub_of("sandbox", max_sandboxes=2)
     port = hub.server.get_port()

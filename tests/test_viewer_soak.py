@@ -29,11 +29,11 @@ import pytest
 pytest.importorskip("viser")
 
 from test_viewer import BAD_VALUES, SCENARIO, _serves
+from viewer_client import HeadlessClient
 
 from vompc_edu.settings import CostWeights
-from vompc_edu.viewer import app as viewer_app
-from vompc_edu.viewer.app import FRAME_PERIOD
-from vompc_edu.viewer.client import HeadlessClient
+from vompc_edu.viewer import gui as viewer_gui
+from vompc_edu.viewer.loop import FRAME_PERIOD
 
 CYCLES = 7
 """Cycles of edits and playback; the first is the warm-up."""
@@ -77,9 +77,9 @@ and a client's reader being joined."""
 FDS_SLACK = 4
 """File descriptors beyond the warm-up's count at the end (a socket closing)."""
 
-VIEW_SWITCHES = viewer_app._VIEW_FIELDS
+VIEW_SWITCHES = viewer_gui.VIEW_FIELDS
 """The view checkboxes the app creates."""
-WEIGHTS = viewer_app._WEIGHT_FIELDS
+WEIGHTS = viewer_gui.WEIGHT_FIELDS
 """The cost weights the GUI edits."""
 SOLVERS = ("auto", "piqp", "daqp")
 # how often each kind of edit is drawn (the bad values cycle through BAD_VALUES)
@@ -131,8 +131,10 @@ def _open_fds() -> int:
 
 def _viser_internals(app):
     """viser's websocket server and its buffer of kept messages (`None` for another viser)."""
-    ws = getattr(app.server, "_websock_server", None)
-    return ws, getattr(ws, "_broadcast_buffer", None)
+    from vompc_edu.viewer._viser_compat import broadcast_buffer
+
+    ws = app.server._websock_server
+    return ws, broadcast_buffer(app.server)
 
 
 @dataclass

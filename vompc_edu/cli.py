@@ -46,16 +46,6 @@ def _positive_float(text: str) -> float:
     return value
 
 
-def _port(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a port number: {text!r}") from None
-    if not 0 <= value <= 65535:
-        raise argparse.ArgumentTypeError(f"port must lie in 0..65535, got {value}")
-    return value
-
-
 def _count(text: str) -> int:
     try:
         value = int(text)
@@ -113,25 +103,9 @@ def build_parser() -> argparse.ArgumentParser:
     sub.add_parser("scenarios", help="list the packaged scenarios")
     sub.add_parser("solvers", help="list the installed solvers per backend")
 
-    viewer = sub.add_parser("viewer", help="open the interactive browser viewer")
-    viewer.add_argument("scenario", nargs="?", default="paper_obstacles")
-    viewer.add_argument(
-        "--host",
-        default="127.0.0.1",
-        help="interface to bind; anything but 127.0.0.1 exposes the viewer",
-    )
-    viewer.add_argument("--port", type=_port, default=8080)
-    viewer.add_argument("--controller", default="vompc", choices=CONTROLLER_KINDS)
-    viewer.add_argument(
-        "--mode",
-        default="shared",
-        choices=("shared", "present", "sandbox"),
-        help="shared: every page edits one session; present: a passcode makes a presenter, "
-        "the rest watch; sandbox: a session per page",
-    )
-    viewer.add_argument(
-        "--max-sandboxes", type=_count, default=8, help="most sandboxes at once (sandbox mode)"
-    )
+    from vompc_edu.viewer.options import add_arguments as add_viewer_arguments
+
+    add_viewer_arguments(sub.add_parser("viewer", help="open the interactive browser viewer"))
 
     sweep = sub.add_parser("sweep", help="run a parameter sweep or Monte Carlo study on Dask")
     sweep.add_argument("spec", help="packaged study name (e.g. encounters) or a .toml study file")
@@ -252,16 +226,9 @@ def _cmd_solvers(_args) -> int:
 
 
 def _cmd_viewer(args) -> int:
-    from vompc_edu.viewer import run_viewer
+    from vompc_edu.viewer.options import serve
 
-    return run_viewer(
-        args.scenario,
-        host=args.host,
-        port=args.port,
-        controller=args.controller,
-        mode=args.mode,
-        max_sandboxes=args.max_sandboxes,
-    )
+    return serve(args)
 
 
 def _cmd_sweep(args) -> int:

@@ -25,11 +25,13 @@ import numpy as np
 __all__ = [
     "ENCOUNTER_MARGIN",
     "Metrics",
+    "clearances",
     "closed_loop_cost",
     "closest_approach",
     "compute_metrics",
     "encounter_mask",
     "shape_error",
+    "swept_contacts",
 ]
 
 ENCOUNTER_MARGIN = 1.0
@@ -281,6 +283,78 @@ def closest_approach(start: np.ndarray, end: np.ndarray) -> np.ndarray:
     s = np.clip(s, 0.0, 1.0)
     out = np.linalg.norm(start + s[..., None] * d, axis=-1)
     return np.where(np.isnan(out), np.inf, out)
+
+
+def swept_contacts(
+    samples: np.ndarray,
+    radii: np.ndarray,
+    obstacles: np.ndarray | None = None,
+    obstacle_radii: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Which pairs came closer than the sum of their body radii over a run of samples.
+
+    `samples` `(s, n, 2)` are the robots' positions [m] at `s` consecutive sample instants,
+    `obstacles` `(s, m, 2)` the obstacles' at the same instants (NaN: absent), `radii` `(n,)`
+    and `obstacle_radii` `(m,)` the body radii [m]. A pair is in contact when its distance
+    at a sample, or between two samples along straight segments (`closest_approach`), is
+    below the sum of the radii, as `compute_metrics` counts collisions. Returns the
+    robot-obstacle contacts `(n, m)` and the robot-robot contacts `(n, n)` (symmetric, the
+    diagonal false).
+    """
+    samples = np.asarray(samples, dtype=float)
+    radii = np.asarray(radii, dtype=float)
+    n = samples.shape[1]
+    if obstacles is None or np.size(obstacles) == 0:
+        obstacle_hit = np.zeros((n, 0), dtype=bool)
+    else:
+        obstacles = np.asarray(obstacles, dtype=float)
+        rel = samples[:, :, None, :] - obstacles[:, None, :, :]
+        d = _swept_distance(rel)
+        obstacle_hit = d < radii[:, None] + np.asarray(obstacle_radii, dtype=float)[None, :]
+    rel = samples[:, :, None, :] - samples[:, None, :, :]
+    robot_hit = _swept_distance(rel) < radii[:, None] + radii[None, :]
+    robot_hit[np.arange(n), np.arange(n)] = False
+    return obstacle_hit, robot_hit
+
+
+def _swept_distance(rel: np.ndarray) -> np.ndarray:
+    """Smallest norm of relative positions `(s, ...)` at or between samples, `(...)`."""
+    if rel.shape[0] < 2:
+        d = np.linalg.norm(rel[0], axis=-1)
+        return np.where(np.isnan(d), np.inf, d)
+    return closest_approach(rel[:-1], rel[1:]).min(axis=0)
+
+
+def clearances(
+    positions: np.ndarray,
+    radii: np.ndarray,
+    obstacle_positions: np.ndarray,
+    obstacle_radii: np.ndarray,
+) -> np.ndarray:
+    """Each robot's distance to the nearest obstacle or other robot minus both radii [m].
+
+    `positions` `(n, 2)` and `obstacle_positions` `(m, 2)` [m] at one instant (a NaN row: an
+    absent obstacle), `radii` `(n,)` and `obstacle_radii` `(m,)` [m]. Returns `(n,)`, inf
+    for a robot with nothing else in the plane. Its smallest value over a run's samples is
+    the run's `Metrics.min_obstacle_clearance` / `min_robot_clearance` at those samples.
+    """
+    pos = np.asarray(positions, dtype=float).reshape(-1, 2)
+    radii = np.asarray(radii, dtype=float)
+    ob_pos = np.asarray(obstacle_positions, dtype=float).reshape(-1, 2)
+    ob_radii = np.asarray(obstacle_radii, dtype=float).reshape(-1)
+    n = pos.shape[0]
+    out = np.full(n, np.inf)
+    ok = np.all(np.isfinite(ob_pos), axis=1)
+    if np.any(ok):
+        d = np.linalg.norm(pos[:, None, :] - ob_pos[None, ok], axis=2)
+        out = np.minimum(out, np.min(d - radii[:, None] - ob_radii[None, ok], axis=1))
+    if n > 1:
+        d = np.linalg.norm(pos[:, None, :] - pos[None, :, :], axis=2) - (
+            radii[:, None] + radii[None, :]
+        )
+        d[np.arange(n), np.arange(n)] = np.inf
+        out = np.minimum(out, d.min(axis=1))
+    return out
 
 
 def shape_error(positions: np.ndarray, offsets: np.ndarray) -> np.ndarray:

@@ -35,6 +35,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from vompc_edu.palette import OBSTACLE_RGB, ROBOT_RGB, ROLE_RGB, obstacle_rgb, robot_rgb
+from vompc_edu.viewer import _viser_compat as compat
 from vompc_edu.viewer.drawing import (
     VO_ARC_POINTS,
     RobotOverlay,
@@ -183,13 +184,7 @@ class NodeRegistry:
         value = np.asarray(position, dtype=float).reshape(3)
         handle.position = value
         self._sent[name]["position"] = value
-        try:
-            from viser._messages import SetPositionMessage
-
-            message = SetPositionMessage(name, tuple(float(x) for x in value))
-            handle._impl.api._queue_scene_message(message)
-        except (AttributeError, ImportError, TypeError):
-            return  # another viser: its own echo has to do
+        compat.resend_position(handle, name, value)
         self.updates += 1
 
     def hide(self, name: str) -> None:
@@ -484,9 +479,9 @@ class ViewerScene:
         self.nodes.get("/grid", make)
         self.nodes.set("/grid", width=width, height=height, position=np.array(center))
 
-    def grid_extent(self) -> tuple[float, float, float, float] | None:
-        """`(xmin, ymin, xmax, ymax)` [m] of the drawn grid."""
-        return self._grid_extent
+    def reset_grid(self) -> None:
+        """Fit the grid afresh at the next draw (another scenario: it may be smaller)."""
+        self._grid_extent = None
 
     def _draw_leader(self, frame: Frame) -> None:
         nodes = self.nodes

@@ -1,9 +1,9 @@
-"""Starting the viewer: a viser server with safe defaults, the loop thread, `run_viewer`.
+"""Starting the viewer: a viser server with safe defaults, and `run_viewer`.
 
 Security: viser serves anyone who can reach its port, with no login, and its share button
 opens a public tunnel. `make_server` binds 127.0.0.1 unless told otherwise, hides the share
-button and refuses share-link requests; `run_viewer` warns on standard error when the host
-exposes the viewer beyond this machine.
+button and refuses share-link requests; `start_viewer` warns on standard error when the
+host exposes the viewer beyond this machine.
 """
 
 from __future__ import annotations
@@ -11,28 +11,29 @@ from __future__ import annotations
 import contextlib
 import logging
 import sys
-import threading
 import time
+from dataclasses import dataclass
 
 from vompc_edu.scenario import Scenario, load_scenario
-from vompc_edu.sim import CONTROLLER_KINDS, Simulation
-from vompc_edu.viewer.app import FRAME_PERIOD, ViewerApp
-from vompc_edu.viewer.sessions import DEFAULT_MAX_SANDBOXES, MODES, HubLoop, SessionHub
+from vompc_edu.sim import CONTROLLER_KINDS
+from vompc_edu.viewer import _viser_compat as compat
+from vompc_edu.viewer.jobs import first_step
+from vompc_edu.viewer.loop import ViewerLoop
+from vompc_edu.viewer.options import DEFAULT_MAX_SANDBOXES
+from vompc_edu.viewer.sessions import SessionHub, check_mode
 
 __all__ = [
     "LOCAL_HOSTS",
     "HandshakeOneLine",
-    "ViewerLoop",
+    "RunningViewer",
     "exposure_warning",
     "make_server",
     "run_viewer",
+    "start_viewer",
 ]
 
 LOCAL_HOSTS = ("127.0.0.1", "localhost", "::1")
 """Hosts that keep the viewer on this machine."""
-
-IDLE_PERIOD = 0.25
-"""Longest sleep of the loop when nothing plays [s]; any GUI event wakes it at once."""
 
 
 def exposure_warning(host: str, port: int) -> str | None:
@@ -44,11 +45,6 @@ def exposure_warning(host: str, port: int) -> str | None:
         "address can open the viewer and edit the session: there is no login. "
         "Use --host 127.0.0.1 to keep it on this machine."
     )
-
-
-def _refuse_share_url(*_args, **_kwargs) -> None:
-    """Stands in for `ViserServer.request_share_url`: share links are disabled."""
-    return None
 
 
 class HandshakeOneLine(logging.Filter):
@@ -106,7 +102,7 @@ def make_server(host: str = "127.0.0.1", port: int = 8080, *, verbose: bool = Fa
         raise ValueError(f"port must lie in 0..65535, got {port!r}")
     _quiet_handshake_errors()
     server = viser.ViserServer(host=host, port=port, label="vompc-edu", verbose=verbose)
-    server.request_share_url = _refuse_share_url  # type: ignore[method-assign]
+    compat.disable_share_links(server)
     server.gui.configure_theme(
         show_share_button=False,
         show_logo=False,
@@ -117,31 +113,77 @@ def make_server(host: str = "127.0.0.1", port: int = 8080, *, verbose: bool = Fa
     return server
 
 
-class ViewerLoop(threading.Thread):
-    """Calls `app.tick()` at up to 60 Hz while playing, and at once after any GUI event."""
+@dataclass
+class RunningViewer:
+    """A served viewer (`start_viewer`): its server, its sessions and their loop thread."""
 
-    def __init__(self, app: ViewerApp) -> None:
-        super().__init__(name="vompc-viewer-loop", daemon=True)
-        self.app = app
-        self._stop_event = threading.Event()
+    server: object
+    hub: SessionHub
+    loop: ViewerLoop
+    url: str
 
-    def run(self) -> None:  # noqa: D102
-        app = self.app
-        while not self._stop_event.is_set():
-            start = time.perf_counter()
-            app.wake.clear()
-            app.tick()
-            if app.playing:
-                app.wake.wait(max(0.0, FRAME_PERIOD - (time.perf_counter() - start)))
-            else:
-                app.wake.wait(IDLE_PERIOD)
+    def stop(self) -> None:
+        """Stop the loop thread and the server."""
+        self.loop.stop()
+        with contextlib.suppress(Exception):  # a server that failed half-way is no error
+            self.server.stop()
 
-    def stop(self, timeout: float = 2.0) -> None:
-        """Ask the loop to end and wait for it."""
-        self._stop_event.set()
-        self.app.wake.set()
-        if self.is_alive():
-            self.join(timeout)
+
+def start_viewer(
+    scenario: Scenario | str = "paper_obstacles",
+    *,
+    host: str = "127.0.0.1",
+    port: int = 8080,
+    controller: str = "vompc",
+    mode: str = "shared",
+    max_sandboxes: int = DEFAULT_MAX_SANDBOXES,
+    passcode: str | None = None,
+) -> RunningViewer:
+    """Serve the viewer on `host:port` from a loop thread, and say where on standard output.
+
+    The scenario (a name, a `.toml` path or a `Scenario`), the controller and the mode are
+    checked, and the first step is built and solved, before the server starts: a bad one
+    raises `ScenarioError` / `ValueError` with one line. `mode` is one of
+    `sessions.MODES` (see `SessionHub`); in `present` mode the passcode (`passcode`, or six
+    random digits) is printed.
+    """
+    check_mode(mode, max_sandboxes)
+    if controller not in CONTROLLER_KINDS:
+        raise ValueError(
+            f"controller must be one of {', '.join(CONTROLLER_KINDS)}, got {controller!r}"
+        )
+    sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+    first = first_step(sc, controller)  # one line, before any server starts
+    warning = exposure_warning(host, port)
+    if warning:
+        print(warning, file=sys.stderr, flush=True)
+    server = make_server(host, port)
+    try:
+        hub = SessionHub(
+            server,
+            sc,
+            controller,
+            mode=mode,
+            max_sandboxes=max_sandboxes,
+            passcode=passcode,
+            first=first,
+        )
+        loop = ViewerLoop(hub)
+        loop.start()
+    except BaseException:
+        server.stop()
+        raise
+    shown = "127.0.0.1" if host in ("0.0.0.0", "::") else host
+    url = f"http://{shown}:{server.get_port()}"
+    print(
+        f"vompc viewer: {sc.name} ({controller}, {mode} mode) at {url}  (Ctrl-C to stop)",
+        flush=True,
+    )
+    if mode == "present":
+        print(f"vompc viewer: presenter passcode {hub.passcode}", flush=True)
+    elif mode == "sandbox":
+        print(f"vompc viewer: at most {max_sandboxes} sandboxes at once", flush=True)
+    return RunningViewer(server, hub, loop, url)
 
 
 def run_viewer(
@@ -150,64 +192,25 @@ def run_viewer(
     host: str = "127.0.0.1",
     port: int = 8080,
     controller: str = "vompc",
-    open_for: float | None = None,
     mode: str = "shared",
     max_sandboxes: int = DEFAULT_MAX_SANDBOXES,
     passcode: str | None = None,
 ) -> int:
-    """Serve the viewer on `host:port` until Ctrl-C (or for `open_for` seconds); exit code 0.
-
-    The scenario (a name, a `.toml` path or a `Scenario`) and the controller are checked
-    before the server starts: a bad one raises `ScenarioError` / `ValueError` with one line.
-    `mode` is one of `sessions.MODES` (see `SessionHub`); in `present` mode the passcode
-    (`passcode`, or six random digits) is printed.
-    """
-    if mode not in MODES:
-        raise ValueError(f"mode must be one of {', '.join(MODES)}, got {mode!r}")
-    if isinstance(max_sandboxes, bool) or not isinstance(max_sandboxes, int) or max_sandboxes < 1:
-        raise ValueError(f"max sandboxes must be a positive integer, got {max_sandboxes!r}")
-    if controller not in CONTROLLER_KINDS:
-        raise ValueError(
-            f"controller must be one of {', '.join(CONTROLLER_KINDS)}, got {controller!r}"
-        )
-    sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+    """Serve the viewer (`start_viewer`) until Ctrl-C; exit code 0."""
+    viewer = start_viewer(
+        scenario,
+        host=host,
+        port=port,
+        controller=controller,
+        mode=mode,
+        max_sandboxes=max_sandboxes,
+        passcode=passcode,
+    )
     try:
-        Simulation(sc, controller).solve()
-    except Exception as exc:  # one line, before any server starts
-        text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        raise ValueError(f"{sc.name} with {controller}: {text}") from exc
-    warning = exposure_warning(host, port)
-    if warning:
-        print(warning, file=sys.stderr, flush=True)
-    server = make_server(host, port)
-    loop: ViewerLoop | HubLoop | None = None
-    try:
-        if mode == "shared":
-            loop = ViewerLoop(ViewerApp(server, sc, controller))
-        else:
-            hub = SessionHub(
-                server, sc, controller, mode=mode, max_sandboxes=max_sandboxes, passcode=passcode
-            )
-            loop = HubLoop(hub)
-        loop.start()
-        shown = "127.0.0.1" if host in ("0.0.0.0", "::") else host
-        print(
-            f"vompc viewer: {sc.name} ({controller}, {mode} mode) at "
-            f"http://{shown}:{server.get_port()}  (Ctrl-C to stop)",
-            flush=True,
-        )
-        if mode == "present":
-            print(f"vompc viewer: presenter passcode {hub.passcode}", flush=True)
-        elif mode == "sandbox":
-            print(f"vompc viewer: at most {max_sandboxes} sandboxes at once", flush=True)
-        deadline = None if open_for is None else time.monotonic() + float(open_for)
-        while deadline is None or time.monotonic() < deadline:
-            time.sleep(0.2 if deadline is None else min(0.2, max(0.0, deadline - time.monotonic())))
+        while True:
+            time.sleep(0.2)
     except KeyboardInterrupt:
         pass
     finally:
-        if loop is not None:
-            loop.stop()
-        with contextlib.suppress(Exception):
-            server.stop()
+        viewer.stop()
     return 0

@@ -11,7 +11,8 @@
   read-only (nothing plays, every edit refused) and is told why. A page's session is freed
   when the page leaves, so memory stays bounded however many pages come and go.
 
-`SessionHub` owns the sessions and `HubLoop` ticks all of them from one thread.
+`SessionHub` owns the sessions; a `vompc_edu.viewer.loop.ViewerLoop` ticks all of them from
+one thread.
 """
 
 from __future__ import annotations
@@ -19,32 +20,37 @@ from __future__ import annotations
 import contextlib
 import secrets
 import threading
-import time
 import warnings
 from types import SimpleNamespace
 
+import viser
+
+from vompc_edu import checks
 from vompc_edu.scenario import Scenario
-from vompc_edu.viewer.app import FRAME_PERIOD, ViewerApp
+from vompc_edu.viewer import _viser_compat as compat
+from vompc_edu.viewer.app import ViewerApp
+from vompc_edu.viewer.jobs import FirstStep
+from vompc_edu.viewer.options import DEFAULT_MAX_SANDBOXES, MODES
 
 __all__ = [
     "DEFAULT_MAX_SANDBOXES",
     "MODES",
     "ClientView",
-    "HubLoop",
     "SessionHub",
+    "check_mode",
     "new_passcode",
 ]
 
-MODES = ("shared", "present", "sandbox")
-"""The viewer's modes (`shared` is the default)."""
-DEFAULT_MAX_SANDBOXES = 8
-"""Most sandboxes at once by default."""
 MAX_PASSCODE_TRIES = 5
 """Wrong passcodes a page may enter before its presenter field is locked."""
-IDLE_PERIOD = 0.25
-"""Longest sleep of the hub loop when nothing plays [s]."""
 _WATCHER_CONTROLS = ("fit_view", "export_toml", "export_log", "export_gif")
 """Controls a watching page keeps: its own camera and the exports."""
+
+
+def check_mode(mode, max_sandboxes) -> None:
+    """Refuse (`InputError`) a mode not in `MODES` or a bound of sandboxes below 1."""
+    checks.choice(mode, "mode", MODES)
+    checks.integer(max_sandboxes, "max_sandboxes", minimum=1)
 
 
 def new_passcode() -> str:
@@ -103,6 +109,9 @@ class SessionHub:
         Most sandboxes at once (`sandbox` mode), at least 1.
     passcode
         The presenter's passcode (`present` mode); default `new_passcode()`.
+    first
+        The first step of `scenario`, already solved (`jobs.first_step`), for the one
+        session of `shared` and `present` mode.
     """
 
     def __init__(
@@ -114,13 +123,9 @@ class SessionHub:
         mode: str = "shared",
         max_sandboxes: int = DEFAULT_MAX_SANDBOXES,
         passcode: str | None = None,
+        first: FirstStep | None = None,
     ) -> None:
-        if mode not in MODES:
-            raise ValueError(f"mode must be one of {', '.join(MODES)}, got {mode!r}")
-        if isinstance(max_sandboxes, bool) or not isinstance(max_sandboxes, int):
-            raise ValueError(f"max_sandboxes must be an integer, got {max_sandboxes!r}")
-        if max_sandboxes < 1:
-            raise ValueError(f"max_sandboxes must be at least 1, got {max_sandboxes}")
+        check_mode(mode, max_sandboxes)
         self.server = server
         self.scenario = scenario
         self.controller = controller
@@ -144,7 +149,9 @@ class SessionHub:
         """The one session of `shared` and `present` mode."""
         if mode in ("shared", "present"):
             may_edit = self._is_presenter if mode == "present" else None
-            self.app = ViewerApp(server, scenario, controller, may_edit=may_edit, wake=self.wake)
+            self.app = ViewerApp(
+                server, scenario, controller, first=first, may_edit=may_edit, wake=self.wake
+            )
         server.on_client_connect(self._on_connect)
         server.on_client_disconnect(self._on_disconnect)
 
@@ -291,15 +298,11 @@ class SessionHub:
         app = self.app
         if app is None:
             return
-        import viser
-
-        from vompc_edu.viewer._viser_compat import set_disabled_for
-
         for name, handle in vars(app.gui).items():
             if name in _WATCHER_CONTROLS:
                 continue
             if isinstance(handle, (viser.GuiInputHandle, viser.GuiUploadButtonHandle)):
-                set_disabled_for(client, handle, locked or bool(handle.disabled))
+                compat.set_disabled_for(client, handle, locked or bool(handle.disabled))
 
     # ------------------------------------------------------------------ helpers
     @staticmethod
@@ -307,30 +310,3 @@ class SessionHub:
         with warnings.catch_warnings(), contextlib.suppress(Exception):
             warnings.filterwarnings("ignore", "Queued a .* on a closed connection")
             client.add_notification(title, text, auto_close_seconds=8.0, color=color)
-
-
-class HubLoop(threading.Thread):
-    """Ticks every session of a `SessionHub` at up to 60 Hz while one plays."""
-
-    def __init__(self, hub: SessionHub) -> None:
-        super().__init__(name="vompc-viewer-hub", daemon=True)
-        self.hub = hub
-        self._stop_event = threading.Event()
-
-    def run(self) -> None:  # noqa: D102
-        hub = self.hub
-        while not self._stop_event.is_set():
-            start = time.perf_counter()
-            hub.wake.clear()
-            hub.tick()
-            if hub.playing:
-                hub.wake.wait(max(0.0, FRAME_PERIOD - (time.perf_counter() - start)))
-            else:
-                hub.wake.wait(IDLE_PERIOD)
-
-    def stop(self, timeout: float = 2.0) -> None:
-        """Ask the loop to end and wait for it."""
-        self._stop_event.set()
-        self.hub.wake.set()
-        if self.is_alive():
-            self.join(timeout)

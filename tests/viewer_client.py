@@ -9,7 +9,7 @@ does: a GUI field's new value (`GuiUpdateMessage`), a gizmo drag (start, poses, 
 The tests use it where a real browser would be too slow (a soak of hundreds of connections)
 or too coarse (two clients whose edits must cross on the wire). It relies on viser's wire
 format (version-matched subprotocol, zstd-compressed msgpack frames) and is no part of the
-viewer itself.
+viewer itself; the uuids of GUI handles come from `vompc_edu.viewer._viser_compat`.
 """
 
 from __future__ import annotations
@@ -17,6 +17,8 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Callable
+
+from vompc_edu.viewer._viser_compat import handle_uuid
 
 __all__ = ["HeadlessClient"]
 
@@ -90,7 +92,7 @@ class HeadlessClient:
 
     def set_value(self, handle, value) -> None:
         """Type `value` into the GUI field `handle`, as a browser sends it."""
-        uuid = handle._impl.uuid
+        uuid = handle_uuid(handle)
         with self._lock:
             self.values[uuid] = value
         self.send({"type": "GuiUpdateMessage", "uuid": uuid, "updates": {"value": value}})
@@ -119,7 +121,7 @@ class HeadlessClient:
     def value(self, handle):
         """The value this client shows for the GUI field `handle` (`None` if never sent)."""
         with self._lock:
-            return self.values.get(handle._impl.uuid)
+            return self.values.get(handle_uuid(handle))
 
     def wait_for(self, predicate: Callable[[], bool], timeout: float = 10.0) -> bool:
         """Wait until `predicate()` holds, re-checked after every frame; whether it did."""

@@ -954,6 +954,7 @@ def test_a_late_solve_returns_the_tick_at_the_limit_and_applies_the_result_later
     limit = 0.05
     g.time_limit.value = limit
     app.tick()
+    assert app.wait_idle(30.0)  # the re-solve of the time-limit edit is over before the hold
     gate, entered = _hold_solver(app)
     i = app.options.selected
     drawn_before = app.scene.last_drawn[f"/horizons/{i}"].copy()
@@ -1004,6 +1005,7 @@ def test_playing_with_a_late_solve_waits_for_it_without_blocking_the_tick(app):
     limit = 0.05
     app.gui.time_limit.value = limit
     app.tick(now=0.0)
+    assert app.wait_idle(30.0)  # the re-solve of the time-limit edit is over before the hold
     gate, _ = _hold_solver(app)
     app.request("play")
     app.tick(now=0.0)

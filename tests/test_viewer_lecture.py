@@ -111,7 +111,7 @@ def _pixels(points, position, look_at, w=1280.0, h=800.0, fov=75.0 * np.pi / 180
 
 def _scene_points(app):
     sc = app.scenario
-    pts = [np.array([r.position for r in sc.robots]), np.asarray(app._leader_path)]
+    pts = [np.array([r.position for r in sc.robots]), np.asarray(app.history.leader_path)]
     if sc.obstacles:
         pts.append(np.array([o.position for o in sc.obstacles]))
     x0, y0, x1, y1 = app.scene.vspace.bounds()

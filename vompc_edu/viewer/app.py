@@ -40,49 +40,36 @@ client, so all of them end on the server's state.
 from __future__ import annotations
 
 import contextlib
-import io
 import math
 import threading
 import time
 
 import numpy as np
 
-from vompc_edu.backends import UnknownSolverError, resolve_solver
 from vompc_edu.checks import InputError
-from vompc_edu.mpc import Obstacles
 from vompc_edu.scenario import (
-    ObstacleSpec,
     Scenario,
-    ScenarioError,
-    list_scenarios,
     load_scenario,
-    scenario_from_toml,
 )
 from vompc_edu.sim import CONTROLLER_KINDS, Simulation
 from vompc_edu.viewer import _viser_compat as compat
+from vompc_edu.viewer.actions import EXPORT_GIF_FRAMES, Actions
 from vompc_edu.viewer.camera import camera_pose, place_camera, world_bounds
-from vompc_edu.viewer.drawing import RobotOverlay, overlay_from_result
+from vompc_edu.viewer.drawing import overlay_from_result
+from vompc_edu.viewer.edits import FieldEdits
 from vompc_edu.viewer.framing import union_bounds
 from vompc_edu.viewer.gui import (
     ACTIONS,
     BUTTONS,
     FIELDS,
-    VIEW_FIELDS,
-    WEIGHT_FIELDS,
+    GuiState,
     build_gui,
-    mpc_changes,
-    solver_options,
 )
 from vompc_edu.viewer.history import History
 from vompc_edu.viewer.jobs import FirstStep, Job, JobRunner, first_step, short
 from vompc_edu.viewer.legend import legend_html
 from vompc_edu.viewer.limits import (
-    MAX_COORDINATE_GUI,
-    MAX_OBSTACLES_GUI,
     Refused,
-    check_scenario,
-    number,
-    vector,
 )
 from vompc_edu.viewer.readouts import PLOT_PERIOD, readout, status
 from vompc_edu.viewer.scene import Frame, ViewerScene, ViewOptions
@@ -92,13 +79,11 @@ __all__ = ["EXPORT_GIF_FRAMES", "TRAIL_PERIOD", "WATCHER_REFUSAL", "Refused", "V
 
 TRAIL_PERIOD = 0.2
 """Wall time between trail updates while playing [s]."""
-EXPORT_GIF_FRAMES = 80
-"""Most frames of the animation the viewer exports (a long run is thinned evenly)."""
 WATCHER_REFUSAL = "this page watches: only the presenter edits"
 """What a page that may not edit is told when it tries."""
 
 
-class ViewerApp:
+class ViewerApp(GuiState, FieldEdits, Actions):
     """The viewer's state, GUI and scene on one viser server.
 
     Parameters
@@ -328,50 +313,6 @@ class ViewerApp:
                 self._write(self.gui.play, label="Play")
                 return False
 
-    def export_scenario_toml(self) -> str:
-        """The scenario as edited, as TOML (see `edited_scenario`)."""
-        with self._state_lock:
-            return self.edited_scenario().to_toml()
-
-    def export_log_npz(self) -> bytes:
-        """The run log as `.npz` bytes (`SimLog.load` reads it back)."""
-        with self._state_lock:
-            buffer = io.BytesIO()
-            self.sim.log.save(buffer)
-            return buffer.getvalue()
-
-    def export_animation_gif(self, max_frames: int = EXPORT_GIF_FRAMES) -> bytes:
-        """The run so far as an animated GIF (`vompc_edu.plots.animate_run`), as bytes."""
-        import tempfile
-        from pathlib import Path
-
-        from vompc_edu.plots import animate_run
-
-        with self._state_lock, tempfile.TemporaryDirectory() as tmp:
-            path = Path(tmp) / "run.gif"
-            animate_run(self.sim.log, path, max_frames=max_frames, dpi=64)
-            return path.read_bytes()
-
-    def edited_scenario(self) -> Scenario:
-        r"""The loaded scenario with the current settings and obstacles.
-
-        An obstacle edited at time $t$ at position $p(t)$ with velocity $v$ is written with
-        the start position $p(0) = p(t) - v\,t$, so the exported scenario replays the edit.
-        """
-        sim = self.sim
-        obs = sim.obstacles
-        t = sim.t
-        specs = [
-            ObstacleSpec(
-                name=self._obstacle_names[j],
-                position=obs.positions[j] - t * obs.velocities[j],
-                velocity=obs.velocities[j],
-                radius=float(obs.radii[j]),
-            )
-            for j in range(len(obs))
-        ]
-        return self.scenario.replace(mpc=self._settings(), obstacles=tuple(specs))
-
     # =================================================================== camera
     def camera_pose(
         self, client=None, bounds: tuple[float, float, float, float] | None = None
@@ -390,7 +331,7 @@ class ViewerApp:
         The robots' and obstacles' start, or with `now` their positions in the drawn frame.
         """
         frame = self.frame if now else None
-        return world_bounds(self.scenario, self._leader_path, frame, margin)
+        return world_bounds(self.scenario, self.history.leader_path, frame, margin)
 
     def scenario_bounds(self, margin: float = 1.0, now: bool = False):
         """`world_bounds` and, when shown, the velocity-space panel beside them [m]."""
@@ -447,33 +388,6 @@ class ViewerApp:
     def _changed(self) -> None:
         """Something drawn changed: the next tick draws."""
         self._edits += 1
-
-    def _write(self, handle, **props) -> None:
-        """Assign GUI properties without treating the change as a user edit."""
-        self._local.writing = True
-        try:
-            for key, value in props.items():
-                try:
-                    if _same_value(getattr(handle, key), value):
-                        continue
-                except (AttributeError, TypeError, ValueError):
-                    pass
-                setattr(handle, key, value)
-                if key == "disabled":
-                    self.disabled_writes += 1
-        finally:
-            self._local.writing = False
-            if "value" in props:
-                self._known_values[id(handle)] = handle.value
-
-    def _edited_since_known(self, handle) -> bool:
-        """Whether a client has set `handle` since the app last wrote or applied it.
-
-        viser stores a client's value before it calls the field's callback, so an edit can
-        be in the handle and not yet queued; writing over it would lose it.
-        """
-        known = self._known_values.get(id(handle), handle.value)
-        return not _same_value(handle.value, known, nan_equal=True)
 
     def _show_message(self, text: str) -> None:
         self.message = text
@@ -548,22 +462,13 @@ class ViewerApp:
         self._serial += 1
         self._pending_settings = None
         self._obstacle_names = [o.name for o in scenario.obstacles]
-        self.history = History(sim, self._obstacle_names)
+        self.history = History(sim, scenario)
         self._view_k = None
         self.playing = False
         self._write(self.gui.play, label="Play")
         self._accum = 0.0
         self._selected_obstacle = 0
         self.options.selected = min(self.options.selected, sim.n_robots - 1)
-        self._leader_times = np.arange(0.0, scenario.duration + 1e-9, 0.25)
-        self._leader_path = np.asarray(scenario.leader.position(self._leader_times), dtype=float)
-        self._links = sorted(
-            {
-                tuple(sorted((i, j)))
-                for i in range(sim.n_robots)
-                for j in sim.formation.neighbours(i)
-            }
-        )
         self._scene.vspace.place(*panel_placement(self.world_bounds()))
         position, look_at = self.camera_pose()
         self.server.initial_camera.position = position
@@ -576,85 +481,6 @@ class ViewerApp:
         self._scene.reset_grid()
         self._changed()
         self._editor_dirty = True
-
-    def _sync_gui_to_state(self) -> None:
-        g = self.gui
-        names = tuple(r.name for r in self.scenario.robots)
-        self._write(g.robot, options=names)
-        self._write(g.robot, value=names[self.options.selected])
-        self._write(g.controller, value=self.controller)
-        packaged = tuple(name for name, _ in list_scenarios())
-        if self.scenario.name in packaged:
-            self._write(g.scenario, options=packaged)
-            self._write(g.scenario, value=self.scenario.name)
-        else:
-            label = f"{self.scenario.name} (uploaded)"
-            self._write(g.scenario, options=(*packaged, label))
-            self._write(g.scenario, value=label)
-        self._sync_mpc_gui()
-        self._sync_obstacle_options()
-        self._sync_view_gui()
-
-    def _sync_view_gui(self) -> None:
-        """Show the view options, the speed and the selections as the session has them."""
-        g = self.gui
-        for key in VIEW_FIELDS:
-            self._write(getattr(g, key), value=bool(getattr(self.options, key)))
-        self._write(g.scale, value=float(self.options.scale))
-        self._write(g.speed, value=float(self.speed))
-        names = tuple(r.name for r in self.scenario.robots)
-        self._write(g.robot, value=names[min(self.options.selected, len(names) - 1)])
-        if self._obstacle_names:
-            self._write(g.obstacle, value=self._obstacle_names[self._selected_obstacle])
-
-    def _sync_mpc_gui(self) -> None:
-        g, s = self.gui, self._settings()
-        self._write(g.horizon, value=int(s.horizon))
-        self._write(g.tau, value=float(s.tau))
-        for w in WEIGHT_FIELDS:
-            self._write(getattr(g, f"w_{w}"), value=float(getattr(s.weights, w)))
-        if s.backend in g.backend.options:
-            self._write(g.backend, value=s.backend)
-        solvers = solver_options(s.backend)
-        self._write(g.solver, options=solvers)
-        self._write(g.solver, value=s.solver if s.solver in solvers else "auto")
-        self._write(g.time_limit, value=float(s.time_limit or 0.0))
-
-    def _sync_obstacle_options(self) -> None:
-        g = self.gui
-        names = tuple(self._obstacle_names) or ("-",)
-        self._selected_obstacle = min(
-            self._selected_obstacle, max(len(self._obstacle_names) - 1, 0)
-        )
-        self._write(g.obstacle, options=names)
-        self._write(g.obstacle, value=names[self._selected_obstacle])
-        has = bool(self._obstacle_names)
-        for h in (g.obs_position, g.obs_velocity, g.obs_radius, g.remove_obstacle):
-            self._write(h, disabled=not has)
-        self._editor_dirty = True
-
-    def _sync_obstacle_editor(self) -> None:
-        """Show the selected obstacle of the drawn frame in the editor fields."""
-        g = self.gui
-        frame = self.frame
-        j = self._selected_obstacle
-        if frame is None or j >= frame.n_obstacles:
-            return
-        with self._inbox_lock:
-            pending = set(self._fields)
-        p = frame.obstacle_positions[j]
-        v = frame.obstacle_velocities[j]
-        shown = {
-            "obs_position": (round(float(p[0]), 4), round(float(p[1]), 4)),
-            "obs_velocity": (round(float(v[0]), 4), round(float(v[1]), 4)),
-            "obs_radius": round(float(frame.obstacle_radii[j]), 4),
-        }
-        for key, value in shown.items():
-            handle = getattr(g, key)
-            # a client's edit, queued or still on its way to the queue, is newer than the frame
-            if key not in pending and not self._edited_since_known(handle):
-                self._write(handle, value=value)
-        self._editor_dirty = False
 
     # ============================================================== library work
     def _settings(self):
@@ -862,169 +688,6 @@ class ViewerApp:
             return True
         return getattr(self, spec.handler)(action, args, client) is not False
 
-    def _act_play(self, action: str, _args, _client) -> None:
-        play = (not self.playing) if action == "toggle_play" else action == "play"
-        self.playing = play
-        self._accum = 0.0
-        self._write(self.gui.play, label="Pause" if play else "Play")
-        if play and self.message.startswith("End of the scenario"):
-            self._show_message("")
-        self._changed()
-
-    def _act_step(self, _action, _args, _client) -> bool:
-        self.playing = False
-        self._write(self.gui.play, label="Play")
-        return self._step_once()
-
-    def _act_reset(self, _action, _args, client) -> None:
-        try:
-            edited = self.edited_scenario()
-        except ValueError as exc:
-            self._refuse(f"cannot reset: {short(exc)}", client)
-            return
-        self._switch(edited, self.controller, client)
-
-    def _act_live(self, _action, _args, _client) -> None:
-        self._scrub(None)
-
-    def _act_scrub(self, _action, args, client) -> None:
-        k = args[0] if args else None
-        if isinstance(k, (bool, np.bool_)) or not isinstance(k, (int, np.integer)):
-            self._refuse(f"step must be an integer, got {k!r}", client)
-            self._changed()
-        else:
-            self._scrub(int(k))
-
-    def _act_export_toml(self, _action, _args, client) -> None:
-        name = f"{self.scenario.name}_edited.toml"
-        self._offer(name, self.edited_scenario().to_toml().encode(), client)
-
-    def _act_export_log(self, _action, _args, client) -> None:
-        try:
-            content = self.export_log_npz()
-        except ValueError as exc:
-            self._refuse(f"cannot export the log: {short(exc)}", client)
-            return
-        self._offer(f"{self.scenario.name}_{self.controller}_log.npz", content, client)
-
-    def _act_export_gif(self, _action, _args, client) -> None:
-        try:
-            content = self.export_animation_gif()
-        except ValueError as exc:
-            self._refuse(f"cannot export the animation: {short(exc)}", client)
-            return
-        self._offer(f"{self.scenario.name}_{self.controller}.gif", content, client)
-
-    def _act_fit_view(self, _action, _args, client) -> None:
-        self.fit_view(client)
-
-    def _act_refused_drag(self, _action, _args, client) -> None:
-        self._refuse_watcher(client)
-        self._changed()
-
-    def _act_upload(self, _action, args, client) -> None:
-        name, content = args[0], args[1]
-        try:
-            scenario = scenario_from_toml(content, name or "<upload>")
-            check_scenario(scenario)
-        except (ScenarioError, ValueError) as exc:  # Refused and ScenarioError included
-            self._refuse(short(exc), client)
-            return
-        self._switch(scenario, self.controller, client)
-
-    def _act_load(self, _action, args, client) -> None:
-        self._load_named(str(args[0]), client)
-
-    def _act_add_obstacle(self, _action, _args, client) -> None:
-        if self._read_only(client):
-            return
-        sim = self.sim
-        obs = sim.obstacles
-        if len(obs) >= MAX_OBSTACLES_GUI:
-            self._refuse(f"at most {MAX_OBSTACLES_GUI} obstacles", client)
-            return
-        i = self.options.selected
-        p_robot = sim.model.position(sim.states[i])
-        v_robot = sim.model.world_velocity(sim.states[i])
-        speed = float(np.hypot(*v_robot))
-        ahead = v_robot / speed if speed > 1e-3 else np.array([1.0, 0.0])
-        position = np.clip(p_robot + 3.0 * ahead, -MAX_COORDINATE_GUI, MAX_COORDINATE_GUI)
-        k = len(self._obstacle_names) + 1
-        while f"obstacle{k}" in self._obstacle_names:
-            k += 1
-        self._obstacle_names.append(f"obstacle{k}")
-        self._set_obstacles(
-            Obstacles(
-                np.vstack([obs.positions, position[None]]),
-                np.vstack([obs.velocities, np.zeros((1, 2))]),
-                np.concatenate([obs.radii, [0.35]]),
-            ),
-            selected=len(self._obstacle_names) - 1,
-        )
-
-    def _act_remove_obstacle(self, _action, _args, client) -> None:
-        if self._read_only(client):
-            return
-        obs = self.sim.obstacles
-        j = self._selected_obstacle
-        if not 0 <= j < len(obs):
-            self._refuse("there is no obstacle to remove", client)
-            return
-        keep = np.arange(len(obs)) != j
-        del self._obstacle_names[j]
-        self._set_obstacles(
-            Obstacles(obs.positions[keep], obs.velocities[keep], obs.radii[keep]),
-            selected=max(0, min(j, len(self._obstacle_names) - 1)),
-        )
-
-    def _set_obstacles(self, obstacles: Obstacles, selected: int) -> None:
-        """One obstacle more or fewer (`_obstacle_names` already say which)."""
-        self.sim.set_obstacles(obstacles)
-        self._serial += 1
-        self.history.rename(self._obstacle_names)
-        self._selected_obstacle = selected
-        self._sync_obstacle_options()
-        self._needs_solve = True
-        self._changed()
-
-    def _offer(self, name: str, content: bytes, client) -> None:
-        self.last_download = (name, content)
-        if client is not None:
-            client.send_file_download(name, content, save_immediately=True)
-
-    def _scrub(self, k: int | None) -> None:
-        n_steps = self.sim.log.n_steps
-        self._view_k = None if k is None or k >= n_steps else max(int(k), 0)
-        self._moved_in_time()
-        if self._view_k is None and self.message.startswith("Refused: the recorded run"):
-            self._show_message("")
-
-    def _read_only(self, client) -> bool:
-        if self._view_k is None:
-            return False
-        self._refuse(
-            f"the recorded run is read-only (showing step {self._view_k}); press "
-            "'Back to live' or move the time slider to the end to edit",
-            client,
-        )
-        self._editor_dirty = True
-        self._changed()
-        return True
-
-    def _load_named(self, name: str, client) -> None:
-        if name.endswith("(uploaded)"):
-            if name != f"{self.scenario.name} (uploaded)":
-                self._refuse(f"no uploaded scenario {name!r}", client)
-                self._sync_gui_to_state()
-            return
-        try:
-            scenario = load_scenario(name)
-        except (ScenarioError, ValueError) as exc:
-            self._refuse(short(exc), client)
-            self._sync_gui_to_state()
-            return
-        self._switch(scenario, self.controller, client)
-
     # ==================================================================== fields
     def _apply_field(self, key: str, client) -> None:
         """Apply the GUI field `key` (`gui.FIELDS`); a refused value is replaced by the kept one.
@@ -1051,191 +714,14 @@ class ViewerApp:
             if client is not None:
                 compat.resend_value(handle)
 
-    def _apply_speed(self, _key, value: float, _client) -> None:
-        self.speed = value
-        self._changed()
-
-    def _apply_time(self, _key, value: int, _client) -> None:
-        self._scrub(value)
-
-    def _apply_robot(self, _key, value: int, _client) -> None:
-        self.options.selected = value
-        self._changed()
-
-    def _apply_obstacle(self, _key, value: int | None, _client) -> None:
-        if value is not None:
-            self._selected_obstacle = value
-            self._editor_dirty = True
-            self._changed()
-
-    def _apply_obstacle_field(self, key: str, value, client) -> None:
-        self._edit_obstacle(self._selected_obstacle, client=client, **{key[4:]: value})
-
-    def _apply_scale(self, _key, value: float, _client) -> None:
-        self.options.scale = value
-        self._changed()
-
-    def _apply_view(self, key: str, value: bool, _client) -> None:
-        setattr(self.options, key, value)
-        self._changed()
-
-    def _apply_controller(self, _key, kind, client) -> None:
-        if kind == self.controller:
-            return
-        if kind not in CONTROLLER_KINDS:
-            self._refuse(
-                f"controller must be one of {', '.join(CONTROLLER_KINDS)}, got {kind!r}", client
-            )
-            self._write(self.gui.controller, value=self.controller)
-            return
-        try:
-            edited = self.edited_scenario()
-        except ValueError as exc:
-            self._refuse(short(exc), client)
-            self._write(self.gui.controller, value=self.controller)
-            return
-        self._switch(edited, kind, client, f"Controller {kind}: the run restarted at t = 0.")
-
-    def _apply_scenario(self, _key, value, client) -> None:
-        if value != self.scenario.name:
-            self._load_named(str(value), client)
-
-    def _edit_obstacle(
-        self,
-        j: int,
-        *,
-        position=None,
-        velocity=None,
-        radius=None,
-        client=None,
-        from_gizmo: bool = False,
-    ) -> bool:
-        sim = self.sim
-        obs = sim.obstacles
-        if self._read_only(client):
-            return False
-        if not 0 <= j < len(obs):
-            self._refuse(f"there is no obstacle {j}", client)
-            self._editor_dirty = True
-            self._changed()
-            return False
-        name = self._obstacle_names[j]
-        try:
-            # the viewer's own bounds first, then the scenario's checks of the whole obstacle
-            p = obs.positions[j] if position is None else vector("position", position)
-            v = obs.velocities[j] if velocity is None else vector("velocity", velocity)
-            r = obs.radii[j] if radius is None else number("radius", radius, positive=True)
-            spec = ObstacleSpec(name=name, position=p, velocity=v, radius=r)
-        except (ValueError, TypeError) as exc:  # InputError and ScenarioError included
-            self._refuse(f"{name}: {short(exc)}", client)
-            self._editor_dirty = True
-            self._changed()
-            return False
-        positions = obs.positions.copy()
-        velocities = obs.velocities.copy()
-        radii = obs.radii.copy()
-        positions[j], velocities[j], radii[j] = spec.position, spec.velocity, spec.radius
-        if (
-            np.array_equal(positions, obs.positions)
-            and np.array_equal(velocities, obs.velocities)
-            and np.array_equal(radii, obs.radii)
-        ):
-            return True
-        sim.set_obstacles(Obstacles(positions, velocities, radii))
-        self._serial += 1
-        self._needs_solve = True
-        self._changed()
-        if not from_gizmo or j == self._selected_obstacle:
-            self._editor_dirty = True
-        self._clear_refusal()
-        return True
-
-    def _apply_mpc(self, key: str, _value, client) -> None:
-        """Check the MPC fields; accepted settings are applied by the next solve job."""
-        g, sim = self.gui, self.sim
-        old = self._settings()
-        if key == "backend" and g.backend.value in g.backend.options:
-            solvers = solver_options(str(g.backend.value))
-            self._write(g.solver, options=solvers)
-            if g.solver.value not in solvers:
-                self._write(g.solver, value="auto")
-        try:
-            changes = mpc_changes(g, g.solver.options)
-            new = self.scenario.replace(mpc=old).with_mpc(**changes).mpc
-            if new == old:
-                self._sync_mpc_gui()  # e.g. 0.0 written back as the time limit's "none"
-                return
-            if sim.kind != "orca":
-                resolve_solver(new.backend, new.solver, sim.controllers[0].structure)
-        except (ScenarioError, UnknownSolverError, ValueError, TypeError) as exc:
-            self._refuse(short(exc, self.scenario.source), client)
-            self._sync_mpc_gui()
-            return
-        self._pending_settings = new
-        self._serial += 1
-        self._needs_solve = True
-        self._changed()
-        self._clear_refusal()
-
     # ================================================================== drawing
     def current_frame(self) -> Frame:
         """The frame to draw: the live step, or the recorded step of the time slider."""
-        sim = self.sim
-        rec = sim.log.records
-        model = sim.model
-        live = self._view_k is None
-        k = sim.log.n_steps if live else self._view_k
-        states = np.asarray(rec["states"][k], dtype=float)
-        if live:
-            predictions = np.stack([np.asarray(r.states)[:, :2] for r in self.results])
-            overlays: list[RobotOverlay | None] = list(self._current)
-            obstacle_names = tuple(self._obstacle_names)
-        else:
-            predictions = np.asarray(rec["predictions"][k], dtype=float)[:, :, :2]
-            overlays = list(self.history.overlays[k])
-            obstacle_names = self.history.names_at[k]
-        positions = np.asarray(rec["obstacle_positions"][k], dtype=float).reshape(-1, 2)
-        present = np.all(np.isfinite(positions), axis=1)
-        vel = np.asarray(rec["obstacle_velocities"][k], dtype=float).reshape(-1, 2)
-        radii = np.asarray(rec["obstacle_radii"][k], dtype=float).reshape(-1)
-        m = min(len(obstacle_names), int(np.count_nonzero(present)))
-        robot_trails, obstacle_trails = self.history.trails(k, obstacle_names[:m])
-        t = float(rec["times"][k])
-        return Frame(
-            step=k,
-            t=t,
-            live=live,
-            names=tuple(r.name for r in self.scenario.robots),
-            positions=model.position(states),
-            headings=np.asarray(model.heading(states), dtype=float).reshape(-1),
-            velocities=model.world_velocity(states),
-            radii=sim.radii,
-            safety_radii=sim.safety_radii,
-            predictions=predictions,
-            slots=np.asarray(rec["slots"][k], dtype=float),
-            leader=np.asarray(rec["leader"][k], dtype=float),
-            links=self._links,
-            obstacle_names=tuple(obstacle_names[:m]),
-            obstacle_positions=positions[:m],
-            obstacle_velocities=vel[:m],
-            obstacle_radii=radii[:m],
-            overlays=overlays,
-            tau=float(sim.settings.tau),
-            vmax=float(sim.model.max_speed()),
-            leader_path=self._leader_path,
-            robot_trails=robot_trails,
-            obstacle_trails=obstacle_trails,
-            preferred_velocities=self._preferred_velocities(t),
+        if self._view_k is not None:
+            return self.history.frame(self._view_k)
+        return self.history.frame(
+            self.sim.log.n_steps, (self.results, self._current, tuple(self._obstacle_names))
         )
-
-    def _preferred_velocities(self, t: float) -> np.ndarray:
-        """`(n, 2)` the tracking cost's reference velocity [m/s] at `t + dt`.
-
-        Every slot moves with the leader (eq. 14's references), so each robot's preferred
-        velocity is the leader's velocity at the step the first rows constrain.
-        """
-        v = np.asarray(self.scenario.leader.velocity(np.array([t + self.sim.dt])), dtype=float)
-        return np.repeat(v.reshape(-1, 2)[:1], self.sim.n_robots, axis=0)
 
     def _live_input(self) -> np.ndarray:
         """Each robot's largest input component in the drawn frame [N]."""
@@ -1291,18 +777,3 @@ def _notify(client, text: str) -> None:
     """A red "Refused" toast on `client`'s page; a page that left is no error."""
     with contextlib.suppress(Exception):  # a closed connection must not stop the loop
         client.add_notification("Refused", text, auto_close_seconds=6.0, color="red")
-
-
-def _same_value(a, b, nan_equal: bool = False) -> bool:
-    """Whether two GUI values are equal; NaN equals NaN only with `nan_equal`.
-
-    A write of a good value over a NaN must not be skipped; a NaN that is still the value
-    the app knows is no new edit.
-    """
-    if isinstance(a, (tuple, list)) and isinstance(b, (tuple, list)):
-        return len(a) == len(b) and all(
-            _same_value(x, y, nan_equal) for x, y in zip(a, b, strict=True)
-        )
-    if isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b):
-        return nan_equal
-    return type(a) is type(b) and a == b

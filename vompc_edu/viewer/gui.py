@@ -33,6 +33,7 @@ __all__ = [
     "WEIGHT_FIELDS",
     "Action",
     "Field",
+    "GuiState",
     "build_gui",
     "mpc_changes",
     "solver_options",
@@ -318,3 +319,133 @@ ACTIONS: dict[str, Action] = {
     "load": Action("_act_load"),
 }
 """Every action `ViewerApp.request` takes."""
+
+
+class GuiState:
+    """Writing the app's state into the GUI: a part of `ViewerApp` (a base class of it).
+
+    A value written here is no user edit: the field's callback, fired synchronously in
+    the writing thread, is ignored (a thread-local flag), and the value is remembered as
+    the one the app knows (`_known_values`).
+    """
+
+    def _write(self, handle, **props) -> None:
+        """Assign GUI properties without treating the change as a user edit."""
+        self._local.writing = True
+        try:
+            for key, value in props.items():
+                try:
+                    if _same_value(getattr(handle, key), value):
+                        continue
+                except (AttributeError, TypeError, ValueError):
+                    pass
+                setattr(handle, key, value)
+                if key == "disabled":
+                    self.disabled_writes += 1
+        finally:
+            self._local.writing = False
+            if "value" in props:
+                self._known_values[id(handle)] = handle.value
+
+    def _edited_since_known(self, handle) -> bool:
+        """Whether a client has set `handle` since the app last wrote or applied it.
+
+        viser stores a client's value before it calls the field's callback, so an edit can
+        be in the handle and not yet queued; writing over it would lose it.
+        """
+        known = self._known_values.get(id(handle), handle.value)
+        return not _same_value(handle.value, known, nan_equal=True)
+
+    def _sync_gui_to_state(self) -> None:
+        g = self.gui
+        names = tuple(r.name for r in self.scenario.robots)
+        self._write(g.robot, options=names)
+        self._write(g.robot, value=names[self.options.selected])
+        self._write(g.controller, value=self.controller)
+        packaged = tuple(name for name, _ in list_scenarios())
+        if self.scenario.name in packaged:
+            self._write(g.scenario, options=packaged)
+            self._write(g.scenario, value=self.scenario.name)
+        else:
+            label = f"{self.scenario.name} (uploaded)"
+            self._write(g.scenario, options=(*packaged, label))
+            self._write(g.scenario, value=label)
+        self._sync_mpc_gui()
+        self._sync_obstacle_options()
+        self._sync_view_gui()
+
+    def _sync_view_gui(self) -> None:
+        """Show the view options, the speed and the selections as the session has them."""
+        g = self.gui
+        for key in VIEW_FIELDS:
+            self._write(getattr(g, key), value=bool(getattr(self.options, key)))
+        self._write(g.scale, value=float(self.options.scale))
+        self._write(g.speed, value=float(self.speed))
+        names = tuple(r.name for r in self.scenario.robots)
+        self._write(g.robot, value=names[min(self.options.selected, len(names) - 1)])
+        if self._obstacle_names:
+            self._write(g.obstacle, value=self._obstacle_names[self._selected_obstacle])
+
+    def _sync_mpc_gui(self) -> None:
+        g, s = self.gui, self._settings()
+        self._write(g.horizon, value=int(s.horizon))
+        self._write(g.tau, value=float(s.tau))
+        for w in WEIGHT_FIELDS:
+            self._write(getattr(g, f"w_{w}"), value=float(getattr(s.weights, w)))
+        if s.backend in g.backend.options:
+            self._write(g.backend, value=s.backend)
+        solvers = solver_options(s.backend)
+        self._write(g.solver, options=solvers)
+        self._write(g.solver, value=s.solver if s.solver in solvers else "auto")
+        self._write(g.time_limit, value=float(s.time_limit or 0.0))
+
+    def _sync_obstacle_options(self) -> None:
+        g = self.gui
+        names = tuple(self._obstacle_names) or ("-",)
+        self._selected_obstacle = min(
+            self._selected_obstacle, max(len(self._obstacle_names) - 1, 0)
+        )
+        self._write(g.obstacle, options=names)
+        self._write(g.obstacle, value=names[self._selected_obstacle])
+        has = bool(self._obstacle_names)
+        for h in (g.obs_position, g.obs_velocity, g.obs_radius, g.remove_obstacle):
+            self._write(h, disabled=not has)
+        self._editor_dirty = True
+
+    def _sync_obstacle_editor(self) -> None:
+        """Show the selected obstacle of the drawn frame in the editor fields."""
+        g = self.gui
+        frame = self.frame
+        j = self._selected_obstacle
+        if frame is None or j >= frame.n_obstacles:
+            return
+        with self._inbox_lock:
+            pending = set(self._fields)
+        p = frame.obstacle_positions[j]
+        v = frame.obstacle_velocities[j]
+        shown = {
+            "obs_position": (round(float(p[0]), 4), round(float(p[1]), 4)),
+            "obs_velocity": (round(float(v[0]), 4), round(float(v[1]), 4)),
+            "obs_radius": round(float(frame.obstacle_radii[j]), 4),
+        }
+        for key, value in shown.items():
+            handle = getattr(g, key)
+            # a client's edit, queued or still on its way to the queue, is newer than the frame
+            if key not in pending and not self._edited_since_known(handle):
+                self._write(handle, value=value)
+        self._editor_dirty = False
+
+
+def _same_value(a, b, nan_equal: bool = False) -> bool:
+    """Whether two GUI values are equal; NaN equals NaN only with `nan_equal`.
+
+    A write of a good value over a NaN must not be skipped; a NaN that is still the value
+    the app knows is no new edit.
+    """
+    if isinstance(a, (tuple, list)) and isinstance(b, (tuple, list)):
+        return len(a) == len(b) and all(
+            _same_value(x, y, nan_equal) for x, y in zip(a, b, strict=True)
+        )
+    if isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b):
+        return nan_equal
+    return type(a) is type(b) and a == b

@@ -1,7 +1,8 @@
 """What the viewer remembers of a run: per-step overlays and names, trails, collisions, series.
 
 `History` is made afresh with each loaded session (so nothing cached survives a load) and
-extended by `record_step` after every control period. Recorded steps never change, so the
+extended by `record_step` after every control period; `History.frame` assembles what is
+drawn of a step. Recorded steps never change, so the
 trails are cached and extended by the steps recorded since; the obstacles' positions at the
 shown step itself follow edits and are appended fresh.
 """
@@ -14,6 +15,7 @@ import numpy as np
 
 from vompc_edu.metrics import clearances, swept_contacts
 from vompc_edu.sim import SAMPLES_PER_PERIOD
+from vompc_edu.viewer.scene import Frame
 
 __all__ = ["TRAIL_STEPS", "History", "Series"]
 
@@ -62,12 +64,31 @@ class Series:
         }
 
 
-class History:
-    """The recorded steps of one session's `sim` beyond its log (see the module docstring)."""
+LEADER_PATH_PERIOD = 0.25
+"""Time between the drawn points of the leader's path [s]."""
 
-    def __init__(self, sim, obstacle_names) -> None:
+
+class History:
+    """The recorded steps of `sim`, a simulation of `scenario`, beyond its log.
+
+    See the module docstring.
+    """
+
+    def __init__(self, sim, scenario) -> None:
         self.sim = sim
-        self.names_at: list[tuple[str, ...]] = [tuple(obstacle_names)]
+        self.scenario = scenario
+        times = np.arange(0.0, scenario.duration + 1e-9, LEADER_PATH_PERIOD)
+        self.leader_path = np.asarray(scenario.leader.position(times), dtype=float)
+        """The leader's path over the scenario's duration [m], `(k, 2)`."""
+        self.links = sorted(
+            {
+                tuple(sorted((i, j)))
+                for i in range(sim.n_robots)
+                for j in sim.formation.neighbours(i)
+            }
+        )
+        """Pairs of neighbours in the formation graph, each once."""
+        self.names_at: list[tuple[str, ...]] = [tuple(o.name for o in scenario.obstacles)]
         """Names of the obstacles at each step (the last entry: now)."""
         self.overlays: list[list] = []
         """The drawn overlays of every recorded step."""
@@ -115,6 +136,68 @@ class History:
         for i, j in zip(*np.nonzero(np.triu(robot_hit, 1)), strict=True):
             self.collided.add(("robot", int(i), str(int(j))))
         self.collision_counts.append(len(self.collided))
+
+    # ------------------------------------------------------------------ frames
+    def frame(self, k: int, live=None) -> Frame:
+        """What is drawn of step `k`: the recording, or with `live` the step being solved.
+
+        `live` is `(results, overlays, obstacle_names)` of the live end of the run (step
+        `k = sim.log.n_steps`): its predictions and overlays are the current solve's.
+        """
+        sim, scenario = self.sim, self.scenario
+        rec = sim.log.records
+        model = sim.model
+        states = np.asarray(rec["states"][k], dtype=float)
+        if live is not None:
+            results, overlays, obstacle_names = live
+            predictions = np.stack([np.asarray(r.states)[:, :2] for r in results])
+            overlays = list(overlays)
+        else:
+            predictions = np.asarray(rec["predictions"][k], dtype=float)[:, :, :2]
+            overlays = list(self.overlays[k])
+            obstacle_names = self.names_at[k]
+        positions = np.asarray(rec["obstacle_positions"][k], dtype=float).reshape(-1, 2)
+        present = np.all(np.isfinite(positions), axis=1)
+        vel = np.asarray(rec["obstacle_velocities"][k], dtype=float).reshape(-1, 2)
+        radii = np.asarray(rec["obstacle_radii"][k], dtype=float).reshape(-1)
+        m = min(len(obstacle_names), int(np.count_nonzero(present)))
+        robot_trails, obstacle_trails = self.trails(k, tuple(obstacle_names[:m]))
+        t = float(rec["times"][k])
+        return Frame(
+            step=k,
+            t=t,
+            live=live is not None,
+            names=tuple(r.name for r in scenario.robots),
+            positions=model.position(states),
+            headings=np.asarray(model.heading(states), dtype=float).reshape(-1),
+            velocities=model.world_velocity(states),
+            radii=sim.radii,
+            safety_radii=sim.safety_radii,
+            predictions=predictions,
+            slots=np.asarray(rec["slots"][k], dtype=float),
+            leader=np.asarray(rec["leader"][k], dtype=float),
+            links=self.links,
+            obstacle_names=tuple(obstacle_names[:m]),
+            obstacle_positions=positions[:m],
+            obstacle_velocities=vel[:m],
+            obstacle_radii=radii[:m],
+            overlays=overlays,
+            tau=float(sim.settings.tau),
+            vmax=float(model.max_speed()),
+            leader_path=self.leader_path,
+            robot_trails=robot_trails,
+            obstacle_trails=obstacle_trails,
+            preferred_velocities=self.preferred_velocities(t),
+        )
+
+    def preferred_velocities(self, t: float) -> np.ndarray:
+        """`(n, 2)` the tracking cost's reference velocity [m/s] at `t + dt`.
+
+        Every slot moves with the leader (eq. 14's references), so each robot's preferred
+        velocity is the leader's velocity at the step the first rows constrain.
+        """
+        v = np.asarray(self.scenario.leader.velocity(np.array([t + self.sim.dt])), dtype=float)
+        return np.repeat(v.reshape(-1, 2)[:1], self.sim.n_robots, axis=0)
 
     # ------------------------------------------------------------------ trails
     def trails(self, k: int, names: tuple[str, ...]):

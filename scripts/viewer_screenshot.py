@@ -17,31 +17,7 @@ import sys
 import time
 from pathlib import Path
 
-CHROMIUM = "/usr/bin/chromium"
-CHROMIUM_ARGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-]
-
-
-RENDERING = """() => new Promise(done => {
-  let last = performance.now(), good = 0;
-  const start = last;
-  function frame() {
-    const now = performance.now();
-    good = now - last < 100 ? good + 1 : 0;
-    last = now;
-    if (good >= 10 || now - start > 30000) done(good >= 10); else requestAnimationFrame(frame);
-  }
-  requestAnimationFrame(frame);
-})"""
-"""Resolves once ten frames in a row took under 100 ms each: the scene is drawn."""
+from vompc_edu.viewer.headless import CHROMIUM, RENDERING, launch_chromium
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -52,7 +28,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--robot", default="asr2", help="robot whose overlays are drawn")
     parser.add_argument("--width", type=int, default=1280)
     parser.add_argument("--height", type=int, default=800)
-    parser.add_argument("--chromium", default=CHROMIUM)
+    parser.add_argument("--chromium", default=str(CHROMIUM))
     parser.add_argument(
         "--zoom", type=float, default=11.0, help="width of the view [m]; 0: whole scenario"
     )
@@ -87,7 +63,7 @@ def main(argv: list[str] | None = None) -> int:
         app.tick()
         url = f"http://127.0.0.1:{server.get_port()}/"
         with sync_playwright() as p:
-            browser = p.chromium.launch(executable_path=args.chromium, args=CHROMIUM_ARGS)
+            browser = launch_chromium(p, args.chromium)
             page = browser.new_page(viewport={"width": args.width, "height": args.height})
             page.goto(url)
             page.get_by_text("Readouts").first.wait_for(timeout=30_000)

@@ -31,3 +31,15 @@ def app():
     application = ViewerApp(srv, VIEWER_SCENARIO)
     yield application
     srv.stop()
+
+
+@pytest.fixture(scope="module")
+def browser():
+    """One headless chromium for the module (`vompc_edu.viewer.headless.launch_chromium`)."""
+    from browser import launch_chromium, require_chromium
+
+    sync_api = require_chromium()
+    with sync_api.sync_playwright() as p:
+        chromium = launch_chromium(p)
+        yield chromium
+        chromium.close()

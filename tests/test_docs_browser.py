@@ -17,30 +17,14 @@ from pathlib import Path
 
 import pytest
 import yaml
+from browser import launch_chromium, require_chromium
 
 pytestmark = pytest.mark.browser
 
 ROOT = Path(__file__).resolve().parents[1]
-CHROMIUM = Path("/usr/bin/chromium")
-CHROMIUM_ARGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-]
 PAGES = ["theory/velocity-obstacles.md", "theory/mpc-qp.md"]
 
-if not CHROMIUM.exists():
-    pytest.skip(
-        "Debian chromium is missing at /usr/bin/chromium (scripts/ensure-chromium.sh, run by "
-        "`make test`, installs it)",
-        allow_module_level=True,
-    )
-sync_api = pytest.importorskip("playwright.sync_api")
+sync_api = require_chromium()
 pytest.importorskip("mkdocs")
 
 
@@ -112,7 +96,7 @@ def test_theory_page_renders_its_maths_offline(served):
             r.abort("internetdisconnected")
 
     with sync_api.sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
+        browser = launch_chromium(p)
         try:
             page = browser.new_page()
             page.route("**/*", route)

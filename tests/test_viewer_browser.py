@@ -12,30 +12,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from browser import RENDERING, require_chromium
 
 pytestmark = pytest.mark.browser
 
-CHROMIUM = Path("/usr/bin/chromium")
-CHROMIUM_ARGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-]
 VIEWPORT = {"width": 1280, "height": 800}
 
-if not CHROMIUM.exists():
-    pytest.skip(
-        "Debian chromium is missing at /usr/bin/chromium (scripts/ensure-chromium.sh, run by "
-        "`make test`, installs it)",
-        allow_module_level=True,
-    )
+sync_api = require_chromium()
 pytest.importorskip("viser")
-sync_api = pytest.importorskip("playwright.sync_api")
 Image = pytest.importorskip("PIL.Image")
 
 from vompc_edu.scenario import load_scenario, scenario_from_toml  # noqa: E402
@@ -65,14 +49,6 @@ def served():
     server.stop()
 
 
-@pytest.fixture(scope="module")
-def browser():
-    with sync_api.sync_playwright() as p:
-        chromium = p.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
-        yield chromium
-        chromium.close()
-
-
 def open_page(browser, app):
     page = browser.new_page(viewport=VIEWPORT)
     before = set(app.server.get_clients())
@@ -88,20 +64,6 @@ def page(browser, served):
     page.viser_client = client
     yield page
     page.close()
-
-
-RENDERING = """() => new Promise(done => {
-  let last = performance.now(), good = 0;
-  const start = last;
-  function frame() {
-    const now = performance.now();
-    good = now - last < 100 ? good + 1 : 0;
-    last = now;
-    if (good >= 10 || now - start > 20000) done(good >= 10); else requestAnimationFrame(frame);
-  }
-  requestAnimationFrame(frame);
-})"""
-"""Resolves once ten frames in a row took under 100 ms each: the scene is drawn."""
 
 
 def screenshot(page) -> np.ndarray:

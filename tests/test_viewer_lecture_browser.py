@@ -6,14 +6,11 @@ import time
 
 import numpy as np
 import pytest
+from browser import RENDERING
 from test_viewer_browser import (  # the module skips itself without chromium or playwright
-    CHROMIUM,
-    CHROMIUM_ARGS,
-    RENDERING,
     VIEWPORT,
     input_of,
     screenshot,
-    sync_api,
     wait_for,
 )
 
@@ -21,14 +18,6 @@ pytestmark = pytest.mark.browser
 
 from vompc_edu.scenario import load_scenario  # noqa: E402
 from vompc_edu.viewer import HubLoop, SessionHub, ViewerApp, ViewerLoop, make_server  # noqa: E402
-
-
-@pytest.fixture(scope="module")
-def browser():
-    with sync_api.sync_playwright() as p:
-        chromium = p.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
-        yield chromium
-        chromium.close()
 
 
 @pytest.fixture

@@ -63,6 +63,8 @@ class HeadlessClient:
         self._changed = threading.Condition(self._lock)
         self.values: dict[str, object] = {}
         """GUI values by uuid, as this client shows them."""
+        self.updates: dict[str, dict] = {}
+        """Every GUI property update received, by uuid (the latest value of each property)."""
         self.positions: dict[str, tuple[float, float, float]] = {}
         """Scene node positions set by position messages, by node name."""
         self.frames = 0
@@ -172,8 +174,11 @@ class HeadlessClient:
             for message in batch.get("messages", ()):
                 self.messages += 1
                 kind = message.get("type", "")
-                if kind == "GuiUpdateMessage" and "value" in message.get("updates", {}):
-                    self.values[message["uuid"]] = message["updates"]["value"]
+                if kind == "GuiUpdateMessage":
+                    updates = message.get("updates", {})
+                    self.updates.setdefault(message["uuid"], {}).update(updates)
+                    if "value" in updates:
+                        self.values[message["uuid"]] = updates["value"]
                 elif kind.startswith("Gui") and "uuid" in message and "value" in message:
                     self.values[message["uuid"]] = message["value"]
                 elif kind == "SetPositionMessage":

@@ -452,3 +452,78 @@ def test_a_bad_encounter_margin_is_named(known, margin):
 def test_encounter_mask_of_no_obstacle_is_all_false():
     assert not encounter_mask(np.zeros((6, 2, 0)), np.zeros((2, 0))).any()
     assert encounter_mask(np.zeros((6, 2, 0)), np.zeros((2, 0))).shape == (6,)
+
+
+# ------------------------------------------------------------------ the viewer's per-period counts
+
+
+def test_swept_contacts_find_a_pass_through_between_two_samples():
+    """The two closed-form pass-throughs above, on the samples of one period: at 10 m/s an
+    obstacle crosses a still robot 0.3 m to its side (contact 0.5 m) between two samples
+    2 m apart; two robots swap sides 0.05 m apart (contact 0.3 m). No sample is in contact."""
+    from vompc_edu.metrics import swept_contacts
+
+    t = np.array([2.0, 2.2])
+    robot = np.zeros((2, 1, 2))
+    obstacle = np.stack([np.array([[0.3, -21.0 + 10.0 * s]]) for s in t])
+    hit_obs, hit_rob = swept_contacts(robot, [0.15], obstacle, [0.35])
+    assert hit_obs.tolist() == [[True]]
+    assert hit_rob.tolist() == [[False]]
+    swap = np.stack([np.array([[0.0, 5.0 * (s - 2.1)], [0.05, -5.0 * (s - 2.1)]]) for s in t])
+    _, hit_rob = swept_contacts(swap, [0.15, 0.15])
+    assert hit_rob.tolist() == [[False, True], [True, False]]
+    # 0.2 m further apart the same crossings miss
+    _, hit_rob = swept_contacts(swap + np.array([[0.0, 0.0], [0.3, 0.0]]), [0.15, 0.15])
+    assert not hit_rob.any()
+
+
+def test_swept_contacts_and_clearances_agree_with_compute_metrics_on_a_random_log():
+    """The per-period counts the viewer keeps add up to the run's: a pair is in contact in
+    some period exactly when `compute_metrics` counts it, and the smallest clearance at the
+    samples is the metrics' smallest sampled distance minus the radii."""
+    from vompc_edu.metrics import clearances, swept_contacts
+
+    rng = np.random.default_rng(11)
+    n, n_obs = 4, 3
+    v_rob = rng.normal(scale=0.5, size=(n, 2))
+    p_rob = rng.uniform(-1.0, 1.0, (n, 2))
+    obstacles = [(rng.uniform(-1, 1, 2), rng.normal(scale=0.5, size=2), 0.2) for _ in range(n_obs)]
+    radii = np.array(rng.uniform(0.1, 0.3, n))
+    log = make_log(lambda t: p_rob + t * v_rob, obstacles, radii=list(radii))
+    m = compute_metrics(log)
+    a = log.arrays()
+    samples = a["sample_positions"]
+    ts = a["sample_times"]
+    obs_r = np.array([r for _, _, r in obstacles])
+    obs_at = np.stack([np.array([p0 + t * np.asarray(v) for p0, v, _ in obstacles]) for t in ts])
+    hit_obs = np.zeros((n, n_obs), dtype=bool)
+    hit_rob = np.zeros((n, n), dtype=bool)
+    for k in range(K):
+        period = slice(k * S, (k + 1) * S + 1)
+        ho, hr = swept_contacts(samples[period], radii, obs_at[period], obs_r)
+        hit_obs |= ho
+        hit_rob |= hr
+    assert int(np.count_nonzero(hit_obs)) == m.obstacle_collisions
+    assert int(np.count_nonzero(np.triu(hit_rob, 1))) == m.robot_collisions
+    assert m.obstacle_collisions + m.robot_collisions > 0  # the draw is not trivial
+    smallest = np.min([clearances(samples[j], radii, obs_at[j], obs_r) for j in range(len(ts))])
+    d_obs = m.obstacle_distance - radii[None, :, None] - obs_r[None, None, :]
+    d_rob = m.robot_distance - radii[None, :, None] - radii[None, None, :]
+    assert smallest == pytest.approx(min(d_obs.min(), d_rob.min()), abs=1e-12)
+
+
+def test_clearances_match_a_double_loop_and_skip_absent_obstacles():
+    from vompc_edu.metrics import clearances
+
+    rng = np.random.default_rng(3)
+    pos = rng.uniform(-3, 3, (5, 2))
+    radii = rng.uniform(0.1, 0.4, 5)
+    obs = rng.uniform(-3, 3, (4, 2))
+    obs[2] = np.nan  # absent
+    obs_r = rng.uniform(0.1, 0.5, 4)
+    got = clearances(pos, radii, obs, obs_r)
+    for i in range(5):
+        others = [np.hypot(*(pos[i] - obs[j])) - radii[i] - obs_r[j] for j in (0, 1, 3)]
+        others += [np.hypot(*(pos[i] - pos[k])) - radii[i] - radii[k] for k in range(5) if k != i]
+        assert got[i] == pytest.approx(min(others), abs=1e-12)
+    assert clearances(pos[:1], radii[:1], np.zeros((0, 2)), np.zeros(0)).tolist() == [math.inf]

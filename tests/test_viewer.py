@@ -1130,3 +1130,50 @@ def test_obstacle_trails_kept_step_by_step_equal_the_trails_walked_again(app, mo
         app.tick()
         check()
     assert checked > 80
+
+
+def test_the_solve_worker_runs_only_while_a_time_limit_is_set(app):
+    """With a time limit the re-solves run on one worker thread (a `ThreadPoolExecutor`);
+    once the limit is back to none, no worker thread is left idling."""
+
+    def workers():
+        return [t for t in threading.enumerate() if t.name.startswith("vompc-viewer-solve")]
+
+    before = set(workers())
+    app.gui.time_limit.value = 0.5
+    app.tick()
+    assert app.wait_idle(30.0)
+    app.move_obstacle(0, app.sim.obstacles.positions[0] + 0.2)
+    app.tick()
+    assert app.wait_idle(30.0)
+    started = [t for t in workers() if t not in before]
+    assert len(started) == 1  # one worker for every job of the session
+    assert app.sim.settings.time_limit == 0.5
+    app.gui.time_limit.value = 0.0
+    app.tick()
+    assert app.wait_idle(30.0)
+    assert app.sim.settings.time_limit is None
+    started[0].join(10.0)
+    assert not started[0].is_alive()
+
+
+def test_the_field_and_action_tables_name_every_control_and_real_handlers(app):
+    import viser
+
+    from vompc_edu.viewer.gui import ACTIONS, BUTTONS, FIELDS
+
+    inputs = {
+        name
+        for name, handle in vars(app.gui).items()
+        if isinstance(handle, viser.GuiInputHandle)
+        and not isinstance(handle, (viser.GuiButtonHandle, viser.GuiUploadButtonHandle))
+    }
+    assert inputs == set(FIELDS)  # every field the panel shows is read by the table
+    buttons = {n for n, h in vars(app.gui).items() if isinstance(h, viser.GuiButtonHandle)}
+    assert buttons == {control for control, _ in BUTTONS}
+    assert {action for _, action in BUTTONS} <= set(ACTIONS)
+    for key, field in FIELDS.items():
+        assert callable(getattr(app, field.apply)), key
+        assert field.restore is None or callable(getattr(app, field.restore)), key
+    for name, action in ACTIONS.items():
+        assert callable(getattr(app, action.handler)), name

@@ -10,7 +10,10 @@ The package is organised in rooms of one idea each:
 
 ```
 app.py            ViewerApp: the tick, the dispatch of fields and actions, loading
-gui.py            the GUI panel, and the tables of its fields (FIELDS) and actions (ACTIONS)
+gui.py            the GUI panel, the tables of its fields (FIELDS) and actions (ACTIONS),
+                  and writing the session's state into it
+edits.py          what an edited field does once read (the FIELDS' apply methods)
+actions.py        what a queued action does (the ACTIONS' handlers), and the exports
 limits.py         what the viewer accepts: the bounds of its fields, the size of a session
 jobs.py           the library work: a session's first step, re-solves on one worker thread
 history.py        what is remembered of a run: overlays, names, trails, collisions, series
@@ -25,6 +28,7 @@ sessions.py       who edits what: the shared, present and sandbox modes
 loop.py           the loop thread
 server.py         make_server, start_viewer, run_viewer
 options.py        the command-line arguments shared by `vompc viewer` and apps/viewer.py
+headless.py       headless chromium as the browser tests and the screenshot script open it
 _viser_compat.py  every use of viser internals, with a version check
 ```
 

@@ -47,10 +47,7 @@ import time
 import numpy as np
 
 from vompc_edu.checks import InputError
-from vompc_edu.scenario import (
-    Scenario,
-    load_scenario,
-)
+from vompc_edu.scenario import Scenario, load_scenario
 from vompc_edu.sim import CONTROLLER_KINDS, Simulation
 from vompc_edu.viewer import _viser_compat as compat
 from vompc_edu.viewer.actions import EXPORT_GIF_FRAMES, Actions
@@ -58,19 +55,11 @@ from vompc_edu.viewer.camera import camera_pose, place_camera, world_bounds
 from vompc_edu.viewer.drawing import overlay_from_result
 from vompc_edu.viewer.edits import FieldEdits
 from vompc_edu.viewer.framing import union_bounds
-from vompc_edu.viewer.gui import (
-    ACTIONS,
-    BUTTONS,
-    FIELDS,
-    GuiState,
-    build_gui,
-)
+from vompc_edu.viewer.gui import ACTIONS, BUTTONS, FIELDS, GuiState, build_gui
 from vompc_edu.viewer.history import History
 from vompc_edu.viewer.jobs import FirstStep, Job, JobRunner, first_step, short
 from vompc_edu.viewer.legend import legend_html
-from vompc_edu.viewer.limits import (
-    Refused,
-)
+from vompc_edu.viewer.limits import Refused
 from vompc_edu.viewer.readouts import PLOT_PERIOD, readout, status
 from vompc_edu.viewer.scene import Frame, ViewerScene, ViewOptions
 from vompc_edu.viewer.vspace import panel_placement

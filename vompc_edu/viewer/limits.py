@@ -26,6 +26,8 @@ __all__ = [
     "WEIGHT_FIELDS",
     "Refused",
     "check_scenario",
+    "number",
+    "vector",
 ]
 
 MAX_SPEED_FACTOR = 50.0

@@ -1177,3 +1177,28 @@ def test_the_field_and_action_tables_name_every_control_and_real_handlers(app):
         assert field.restore is None or callable(getattr(app, field.restore)), key
     for name, action in ACTIONS.items():
         assert callable(getattr(app, action.handler)), name
+
+
+def test_a_log_whose_horizon_changed_mid_run_exports_padded(app):
+    """`SimLog` pads the steps of a shorter horizon with NaN itself: the exported log holds
+    every step's recorded predictions, at their own length, and the animation renders."""
+    for _ in range(2):
+        app.request("step")
+        app.tick()
+    app.gui.horizon.value = 12
+    app.tick()
+    assert app.sim.settings.horizon == 12
+    for _ in range(2):
+        app.request("step")
+        app.tick()
+    records = app.sim.log.records["predictions"]
+    lengths = [np.shape(p)[1] for p in records]
+    assert len(set(lengths)) == 2
+    log = SimLog.load(io.BytesIO(app.export_log_npz()))
+    predictions = log.arrays()["predictions"]
+    assert predictions.shape[2] == max(lengths)
+    for k, p in enumerate(records):
+        n = np.shape(p)[1]
+        np.testing.assert_array_equal(predictions[k, :, :n], p)
+        assert np.isnan(predictions[k, :, n:]).all()
+    assert app.export_animation_gif(max_frames=3)[:6] in (b"GIF87a", b"GIF89a")

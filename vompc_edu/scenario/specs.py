@@ -38,8 +38,8 @@ from typing import Any
 import numpy as np
 import tomli_w
 
-from .formation import LEADER_KINDS, Formation, LeaderPath, _ValueEqual, make_leader
-from .settings import MAX_HALFPLANE_SLOTS, MAX_HORIZON, MAX_ITERATIONS, CostWeights, MPCSettings
+from ..formation import LEADER_KINDS, Formation, LeaderPath, _ValueEqual, make_leader
+from ..settings import MAX_HALFPLANE_SLOTS, MAX_HORIZON, MAX_ITERATIONS, CostWeights, MPCSettings
 
 __all__ = [
     "MAX_COORDINATE",

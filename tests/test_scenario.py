@@ -3,8 +3,6 @@ import itertools
 import math
 import pickle
 import string
-import sys
-import types
 from pathlib import Path
 
 import numpy as np
@@ -13,7 +11,9 @@ import tomli_w
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from vompc_edu import models as models_module
 from vompc_edu.formation import CirclePath, LinePath, SinePath, WaypointPath
+from vompc_edu.models import MODELS
 from vompc_edu.scenario import (
     ModelSpec,
     ObstacleSpec,
@@ -28,57 +28,12 @@ from vompc_edu.scenario import (
 )
 from vompc_edu.settings import BACKEND_NAMES, CostWeights, MPCSettings
 
-# ------------------------------------------------------------------------------------------
-# a stand-in for vompc_edu.models: the loader calls make_model to check names and parameters
-
-STUB_NAMES = ("asr", "double_integrator")
-
-
-class StubModel:
-    def __init__(self, name, mass):
-        self.name = name
-        self.mass = mass
-        self.nx = 6 if name == "asr" else 4
-
-    def make_state(self, position, velocity=(0.0, 0.0), heading=0.0):
-        p = np.asarray(position, dtype=float)
-        v = np.asarray(velocity, dtype=float)
-        if self.name == "double_integrator":
-            return np.concatenate([p, v])
-        c, s = math.cos(heading), math.sin(heading)
-        u, w = c * v[0] + s * v[1], -s * v[0] + c * v[1]  # world velocity in the body frame
-        return np.array([p[0], p[1], heading, u, w, 0.0])
-
-    def max_speed(self):
-        return 0.45 if self.name == "asr" else 1.0
-
-
-def stub_make_model(name, **params):
-    if name not in STUB_NAMES:
-        raise ValueError(f"unknown model {name!r} (known: {', '.join(STUB_NAMES)})")
-    for key in params:
-        if key != "mass":
-            raise ValueError(f"unknown parameter {key!r} of model {name!r}")
-    mass = params.get("mass", 1.0)
-    if isinstance(mass, bool) or not isinstance(mass, (int, float)) or not mass > 0:
-        raise ValueError(f"mass must be positive, got {mass!r}")
-    return StubModel(name, float(mass))
-
-
-STUB_MODULE = types.ModuleType("vompc_edu.models")
-STUB_MODULE.make_model = stub_make_model
-
-
-@pytest.fixture(autouse=True)
-def stub_models(request, monkeypatch):
-    """Use the stand-in models module, except in tests that ask for the real one."""
-    if "real_models" not in request.fixturenames:
-        monkeypatch.setitem(sys.modules, "vompc_edu.models", STUB_MODULE)
+MODEL_NAMES = tuple(MODELS)
 
 
 @pytest.fixture
 def real_models():
-    return pytest.importorskip("vompc_edu.models")
+    return models_module
 
 
 HYPOTHESIS = settings(
@@ -378,30 +333,11 @@ def test_initial_states_stack_the_models_states():
     assert di.shape == (4, 4)
 
 
-def test_build_model_passes_model_params(monkeypatch):
-    calls = []
-
-    def recording(name, **params):
-        calls.append((name, params))
-        return stub_make_model(name, **params)
-
-    module = types.ModuleType("vompc_edu.models")
-    module.make_model = recording
-    monkeypatch.setitem(sys.modules, "vompc_edu.models", module)
+def test_build_model_passes_model_params():
     s = load_scenario("head_on").replace(model=ModelSpec("asr", {"mass": 2.5}))
-    calls.clear()
     model = s.build_model()
-    assert calls == [("asr", {"mass": 2.5})]
-    assert model.mass == 2.5
-
-
-def test_loading_works_without_the_models_module(monkeypatch):
-    monkeypatch.setitem(sys.modules, "vompc_edu.models", None)
-    text = packaged_scenario_path("head_on").read_text().replace('"asr"', '"boat"')
-    s = scenario_from_toml(text)  # the model cannot be checked, so it is not
-    assert s.model.name == "boat"
-    with pytest.raises(ImportError, match=r"vompc_edu\.models"):
-        s.build_model()
+    assert model.params.mass == 2.5
+    assert model.params == models_module.make_model("asr", mass=2.5).params
 
 
 def test_model_params_are_read_only_copies():
@@ -444,8 +380,8 @@ def test_with_mpc_changes_settings_and_maps_errors_to_fields():
     assert edited.mpc.weights.position == s.mpc.weights.position
     assert scenario_from_toml(edited.to_toml()) == edited
     cases = [
-        ({"horizon": 0}, "mpc.horizon", "must be a positive integer, got 0"),
-        ({"horizon": 5000}, "mpc.horizon", "must be at most 1000"),
+        ({"horizon": 0}, "mpc.horizon", "must be between 1 and 1000 steps, got 0"),
+        ({"horizon": 5000}, "mpc.horizon", "must be between 1 and 1000 steps, got 5000"),
         ({"horizn": 3}, "mpc.horizn", "did you mean 'horizon'"),
         ({"weights": {"slak": 1.0}}, "mpc.weights.slak", "unknown weight"),
         ({"weights": {"slack": -1.0}}, "mpc.weights.slack", "must be non-negative"),
@@ -469,7 +405,7 @@ def test_replace_validates_again():
 
 
 def test_scenario_error_survives_pickling():
-    error = ScenarioError("x.toml", "robots[0].radius", "must be positive, got -1.0")
+    error = ScenarioError("robots[0].radius", "must be positive, got -1.0", "x.toml")
     again = pickle.loads(pickle.dumps(error))
     assert str(again) == str(error) == "x.toml: robots[0].radius: must be positive, got -1.0"
     assert again.field == "robots[0].radius"
@@ -580,7 +516,8 @@ MALFORMED = [
      "must be a string, got 2"),
     (edit("horizon = 20", "horizon = 2.5"), "mpc.horizon", "must be an integer, got 2.5"),
     (edit("horizon = 20", "horizon = true"), "mpc.horizon", "must be an integer, got true"),
-    (edit("horizon = 20", "horizon = 99999999999999999999999"), "mpc.horizon", "out of range"),
+    (edit("horizon = 20", "horizon = 99999999999999999999999"), "mpc.horizon",
+     "must be between 1 and 1000 steps, got 99999999999999999999999"),
     (edit("tau = 5.0", "avoid_robots = 1"), "mpc.avoid_robots", "must be true or false, got 1"),
     (edit("tau = 5.0", "solver = 5"), "mpc.solver", "must be a string, got 5"),
     (edit("tau = 5.0", 'fallback_solvers = "osqp"'), "mpc.fallback_solvers",
@@ -608,28 +545,31 @@ MALFORMED = [
      "must be positive, got 0.0"),
     (edit("duration = 60.0", "duration = 0"), "scenario.duration", "must be positive, got 0.0"),
     (edit("dt = 0.5", "dt = -0.5"), "mpc.dt", "must be positive, got -0.5"),
-    (edit("horizon = 20", "horizon = 0"), "mpc.horizon", "must be a positive integer, got 0"),
+    (edit("horizon = 20", "horizon = 0"), "mpc.horizon",
+     "must be between 1 and 1000 steps, got 0"),
     (edit("safety_radius = 0.3", "safety_radius = 0.1"), "robots[0].safety_radius",
      "must be at least radius (0.15 m), got 0.1"),
     (edit("slack = 200.0", "slack = -1"), "mpc.weights.slack", "must be non-negative"),
     (edit("tau = 5.0", "obstacle_responsibility = 1.5"), "mpc.obstacle_responsibility",
-     "must lie in (0, 1]"),
+     "must be between 0 and 1, got 1.5"),
     (edit("dt = 0.5", "dt = 100.0"), "mpc.dt", "must not exceed scenario.duration"),
     # huge values
     (edit("position = [-5.0, 4.0]", "position = [2e6, 4.0]"), "robots[0].position[0]",
-     "must lie within ±1e+06 m"),
-    (edit("duration = 60.0", "duration = 1e6"), "scenario.duration", "must lie within ±1e+05 s"),
-    (edit("horizon = 20", "horizon = 5000"), "mpc.horizon", "must be at most 1000, got 5000"),
-    (edit("velocity = [0.2, 0.0]", "velocity = [1e9, 0.0]"), "leader.velocity",
-     "must lie within ±1e+03 m/s"),
+     "must be within ±1e+06 m"),
+    (edit("duration = 60.0", "duration = 1e6"), "scenario.duration",
+     "must be between 1e-12 and 100000 s, got 1000000.0"),
+    (edit("horizon = 20", "horizon = 5000"), "mpc.horizon",
+     "must be between 1 and 1000 steps, got 5000"),
+    (edit("velocity = [0.2, 0.0]", "velocity = [1e9, 0.0]"), "leader.velocity[0]",
+     "must be within ±1000 m/s"),
     (edit("velocity = [-0.25, 0.0]", "velocity = [-0.25, 1e300]"), "obstacles[0].velocity[1]",
-     "must lie within"),
+     "must be within ±1000 m/s"),
     (edit("duration = 60.0", "duration = 1" + "0" * 400), "scenario.duration",
      "must be finite"),
     # names and references
     (edit('name = "base"', 'name = ""'), "scenario.name", "must not be empty"),
     (edit('description = "two robots, one obstacle"', 'description = "two\\nlines"'),
-     "scenario.description", "one line"),
+     "scenario.description", "must hold printable characters only"),
     (edit2('name = "asr2"', 'name = "asr1"'), "robots[1].name",
      "duplicate robot name 'asr1' (also robots[0])"),
     (edit('neighbours = ["asr2"]', 'neighbours = ["asr9"]'), "robots[0].neighbours",
@@ -645,19 +585,19 @@ MALFORMED = [
      "obstacles[1].name", "duplicate obstacle name 'obstacle1' (also obstacles[0])"),
     # model
     (edit('name = "asr"', 'name = "boat"'), "model.name",
-     "unknown model 'boat' (known: asr, double_integrator)"),
-    (edit('name = "asr"', 'name = "asr"\n[model.params]\nwheels = 3'), "model.params",
+     "must be one of asr, double_integrator, got string 'boat'"),
+    (edit('name = "asr"', 'name = "asr"\n[model.params]\nwheels = 3'), "model.params.wheels",
      "unknown parameter 'wheels'"),
     (edit('name = "asr"', 'name = "asr"\n[model.params]\nmass = -1.0'), "model.params.mass",
      "must be positive, got -1.0"),
     (edit('name = "asr"', 'name = "asr"\n[model.params]\nmass = nan'), "model.params.mass",
      "must be finite, got nan"),
     (edit('name = "asr"', 'name = "boat"\n[model.params]\nmass = 1.0'), "model.name",
-     "unknown model 'boat'"),
-    (edit('name = "asr"', "name = 4"), "model.name", "must be a string, got 4"),
+     "must be one of asr, double_integrator, got string 'boat'"),
+    (edit('name = "asr"', "name = 4"), "model.name", "must be one of asr, double_integrator, got 4"),
     # leader
     (edit('kind = "line"', 'kind = "spiral"'), "leader.kind",
-     "unknown leader kind 'spiral' (known: line, circle, sine, waypoints)"),
+     "must be one of line, circle, sine, waypoints, got string 'spiral'"),
     (edit('kind = "line"', 'kind = "lines"'), "leader.kind", "did you mean 'line'?"),
     (edit('kind = "line"\nstart = [0.0, 0.0]\nvelocity = [0.2, 0.0]',
           'kind = "sine"\nstart = [0.0, 0.0]\nvelocity = [0.0, 0.0]\namplitude = 1.0\n'
@@ -673,10 +613,10 @@ MALFORMED = [
      "leader.points[1]", "repeats points[0]"),
     (edit('kind = "line"\nstart = [0.0, 0.0]\nvelocity = [0.2, 0.0]',
           'kind = "waypoints"\npoints = [[0.0, 0.0], [1.0]]\nspeed = 0.2'),
-     "leader.points[1]", "must be an array of 2 numbers, got 1 items"),
+     "leader.points", "must be an array of numbers, got an array of 2 items"),
     (edit('kind = "line"\nstart = [0.0, 0.0]\nvelocity = [0.2, 0.0]',
           'kind = "waypoints"\npoints = [[0.0, 0.0], [3e6, 0.0]]\nspeed = 0.2'),
-     "leader.points", "must lie within ±1e+06 m"),
+     "leader.points", "must be within ±1e+06 m element-wise"),
     # solver and backend names: only the form is checked here
     (edit("tau = 5.0", 'solver = "OSQP"'), "mpc.solver", "must be a lower-case name"),
     (edit("tau = 5.0", 'solver = ""'), "mpc.solver", "must not be empty"),
@@ -871,7 +811,7 @@ obstacle_lists = st.lists(
 
 models = st.builds(
     ModelSpec,
-    st.sampled_from(STUB_NAMES),
+    st.sampled_from(MODEL_NAMES),
     st.fixed_dictionaries({}, optional={"mass": st.floats(0.1, 10.0)}),
 )
 

@@ -130,7 +130,7 @@ def test_run_task_turns_any_exception_into_a_failed_row():
     row = run_task({"run": 3, "hash": "h", "controller": "vompc", "scenario": "not = [toml"})
     assert row["status"] == "failed"
     assert row["run"] == 3
-    assert row["error"].startswith("ScenarioError: run 3: invalid TOML")
+    assert row["error"].startswith("InputError: run 3: invalid TOML")
     assert "\n" not in row["error"]
     row = run_task(None)  # not even a mapping
     assert row["status"] == "failed"

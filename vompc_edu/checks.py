@@ -39,8 +39,12 @@ __all__ = [
     "field_path",
     "flag",
     "integer",
+    "keys",
     "number",
     "one_line",
+    "strings",
+    "table",
+    "tables",
     "text",
     "vector",
     "within",
@@ -143,13 +147,24 @@ BOUNDS: Mapping[str, Bound] = {
     "horizon": Bound(1, 1000, "steps"),
     "iterations": Bound(1, 1000),
     "slots": Bound(0, 10_000, "rows"),
+    "tolerance": Bound(0.0, 1e6),
     # counts in files and studies
     "robots": Bound(1, 1000),
     "obstacles": Bound(0, 10_000),
     "waypoints": Bound(2, 10_000),
     "seeds": Bound(1, 1_000_000),
+    "seed": Bound(0, 2**63 - 1),
     "runs": Bound(1, 1_000_000),
+    "file_bytes": Bound(0, 1_000_000, "bytes"),
     "port": Bound(0, 65535),
+    # random encounters of a study
+    "encounter_obstacles": Bound(0, 100),
+    "speed_fraction": Bound(0.0, 5.0, "of the top speed"),
+    "obstacle_radius": Bound(1e-3, 1e3, "m"),
+    "path_length": Bound(1e-3, 1e6, "m"),
+    "heading_deg": Bound(-720.0, 720.0, "deg"),
+    "lateral_offset": Bound(-1e3, 1e3, "m"),
+    "clearance": Bound(0.0, 1e3, "m"),
 }
 """Every bound of the package, by the kind of quantity it limits."""
 
@@ -395,3 +410,68 @@ def array(
         if low < limits.low or high > limits.high:
             raise InputError(field, f"must be {limits.describe()} element-wise", source)
     return result
+
+
+# ---------------------------------------------------------------------------------------------
+# tables (parsed TOML)
+
+
+def table(value: Any, field: str | None, *, source: str | None = None) -> dict[str, Any]:
+    """`value` as a dict, when it is a table (a mapping)."""
+    if not isinstance(value, Mapping):
+        raise InputError(field, f"must be a table, got {describe(value)}", source)
+    return dict(value)
+
+
+def keys(
+    mapping: Mapping[str, Any],
+    field: str | None,
+    allowed: Sequence[str],
+    required: Sequence[str] = (),
+    *,
+    source: str | None = None,
+) -> None:
+    """Check that every key of `mapping` is one of `allowed` and each of `required` is present.
+
+    An unknown key's error names its likely intent (a typo); the error's field is the key's
+    path under `field`.
+    """
+    for key in mapping:
+        if key not in allowed:
+            hint = closest(str(key), allowed)
+            reason = (
+                f"unknown key, did you mean {hint!r}?"
+                if hint
+                else (f"unknown key (allowed: {', '.join(allowed)})")
+            )
+            raise InputError(field_path(field, str(key)), reason, source)
+    for key in required:
+        if key not in mapping:
+            raise InputError(field_path(field, key), "missing required key", source)
+
+
+def tables(
+    value: Any,
+    field: str,
+    bound: str | Bound | None = None,
+    *,
+    source: str | None = None,
+) -> list[dict[str, Any]]:
+    """`value` as a list of tables (a TOML ``[[field]]`` array), its length within `bound`."""
+    if not isinstance(value, (list, tuple)):
+        raise InputError(
+            field, f"must be an array of tables ([[{field}]]), got {describe(value)}", source
+        )
+    limits = _bound(bound)
+    if limits is not None and len(value) > limits.high:
+        raise InputError(
+            field, f"must hold at most {limits.high:g} entries, got {len(value)}", source
+        )
+    return [table(item, f"{field}[{k}]", source=source) for k, item in enumerate(value)]
+
+
+def strings(value: Any, field: str | None, *, source: str | None = None) -> tuple[str, ...]:
+    """`value` as a tuple of non-empty strings (a TOML array of strings)."""
+    if isinstance(value, (str, bytes)) or not isinstance(value, (list, tuple)):
+        raise InputError(field, f"must be an array of strings, got {describe(value)}", source)
+    return tuple(text(v, f"{field or ''}[{k}]", source=source) for k, v in enumerate(value))

@@ -20,9 +20,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 from pathlib import Path
+
+from vompc_edu import checks
+from vompc_edu.checks import InputError
 
 __all__ = ["main"]
 
@@ -36,34 +38,32 @@ class _Parser(argparse.ArgumentParser):
         raise UsageError(message)
 
 
-def _positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not math.isfinite(value) or value <= 0:
-        raise argparse.ArgumentTypeError(f"must be a positive finite number, got {text!r}")
-    return value
+def _argument(convert, check, what: str):
+    """An argparse type: `convert` the text, then `check` the value with `vompc_edu.checks`.
+
+    `what` names the expected kind when the conversion fails; argparse names the option in
+    its one-line message.
+    """
+
+    def parse(text: str):
+        try:
+            value = convert(text)
+        except (ValueError, OverflowError):
+            raise argparse.ArgumentTypeError(f"not {what}: {text!r}") from None
+        try:
+            return check(value)
+        except InputError as exc:
+            raise argparse.ArgumentTypeError(exc.reason) from None
+
+    parse.__name__ = what  # argparse shows it for a conversion it cannot name otherwise
+    return parse
 
 
-def _port(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a port number: {text!r}") from None
-    if not 0 <= value <= 65535:
-        raise argparse.ArgumentTypeError(f"port must lie in 0..65535, got {value}")
-    return value
-
-
-def _count(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be a non-negative integer, got {value}")
-    return value
+_positive_float = _argument(
+    float, lambda v: checks.number(v, None, "duration", positive=True), "a number"
+)
+_port = _argument(int, lambda v: checks.integer(v, None, "port"), "a port number")
+_count = _argument(int, lambda v: checks.integer(v, None, minimum=0), "an integer")
 
 
 _SCHEDULER_SCHEMES = ("tcp", "tls", "ws", "wss", "inproc", "ucx")

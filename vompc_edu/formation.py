@@ -27,6 +27,9 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from vompc_edu import checks
+from vompc_edu.checks import BOUNDS, InputError
+
 __all__ = [
     "LEADER_KINDS",
     "CirclePath",
@@ -34,13 +37,14 @@ __all__ = [
     "LeaderPath",
     "LinePath",
     "SinePath",
+    "ValueEqual",
     "WaypointPath",
     "make_leader",
 ]
 
 
 # ---------------------------------------------------------------------------------------------
-# helpers shared with scenario.py
+# value equality of records holding arrays (also the scenario's records)
 
 
 def _freeze(value: Any) -> Any:
@@ -54,7 +58,7 @@ def _freeze(value: Any) -> Any:
     return value
 
 
-class _ValueEqual:
+class ValueEqual:
     """Equality and hash by field values, arrays compared element-wise.
 
     Dataclasses holding numpy arrays cannot use the generated ``__eq__`` (the truth value of
@@ -80,41 +84,6 @@ def _readonly(array: np.ndarray) -> np.ndarray:
     return array
 
 
-def _vector2(value: Any, name: str) -> np.ndarray:
-    """Return a finite 2-vector as a read-only float array, or raise naming `name`."""
-    try:
-        array = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a pair of numbers, got {value!r}") from None
-    if array.shape != (2,):
-        raise ValueError(f"{name} must have shape (2,), got {array.shape}")
-    if not np.all(np.isfinite(array)):
-        raise ValueError(f"{name} must be finite, got {array.tolist()}")
-    return _readonly(array)
-
-
-def _scalar(value: Any, name: str, *, positive: bool = False, nonnegative: bool = False) -> float:
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.number)):
-        raise ValueError(f"{name} must be a number, got {value!r}")
-    try:
-        number = float(value)
-    except OverflowError:
-        raise ValueError(f"{name} is too large, got {value!r}") from None
-    if not math.isfinite(number):
-        raise ValueError(f"{name} must be finite, got {number!r}")
-    if positive and number <= 0:
-        raise ValueError(f"{name} must be positive, got {number!r}")
-    if nonnegative and number < 0:
-        raise ValueError(f"{name} must be non-negative, got {number!r}")
-    return number
-
-
-def _flag(value: Any, name: str) -> bool:
-    if not isinstance(value, (bool, np.bool_)):
-        raise ValueError(f"{name} must be a bool, got {value!r}")
-    return bool(value)
-
-
 def _times(t: Any) -> np.ndarray:
     try:
         times = np.asarray(t, dtype=float)
@@ -138,7 +107,7 @@ def _fmt_vec(v: np.ndarray) -> str:
 
 
 @dataclass(frozen=True, eq=False)
-class Formation(_ValueEqual):
+class Formation(ValueEqual):
     r"""Communication graph and formation offsets of $n$ robots (Assumption 1).
 
     Robot $i$'s slot is $p_r + d_i$ (module docstring: the sign convention used for the
@@ -390,7 +359,10 @@ class LinePath(LeaderPath):
     mean_velocity: np.ndarray
 
     def __init__(self, start: Any, velocity: Any) -> None:
-        self._set(start=_vector2(start, "start"), mean_velocity=_vector2(velocity, "velocity"))
+        self._set(
+            start=checks.vector(start, "start", "coordinate"),
+            mean_velocity=checks.vector(velocity, "velocity", "velocity"),
+        )
 
     def params(self) -> dict[str, Any]:  # noqa: D102
         return {"start": self.start, "velocity": self.mean_velocity}
@@ -455,11 +427,11 @@ class CirclePath(LeaderPath):
         clockwise: bool = False,
     ) -> None:
         self._set(
-            center=_vector2(center, "center"),
-            radius=_scalar(radius, "radius", positive=True),
-            speed=_scalar(speed, "speed", nonnegative=True),
-            phase=_scalar(phase, "phase"),
-            clockwise=_flag(clockwise, "clockwise"),
+            center=checks.vector(center, "center", "coordinate"),
+            radius=checks.number(radius, "radius", "length", positive=True),
+            speed=checks.number(speed, "speed", "speed", nonnegative=True),
+            phase=checks.number(phase, "phase", "angle"),
+            clockwise=checks.flag(clockwise, "clockwise"),
         )
 
     def params(self) -> dict[str, Any]:  # noqa: D102
@@ -532,14 +504,14 @@ class SinePath(LeaderPath):
     wavelength: float
 
     def __init__(self, start: Any, velocity: Any, amplitude: float, wavelength: float) -> None:
-        velocity = _vector2(velocity, "velocity")
+        velocity = checks.vector(velocity, "velocity", "velocity")
         if not np.any(velocity):
-            raise ValueError("velocity must be non-zero (it sets the direction of the sine)")
+            raise InputError("velocity", "must be non-zero (it sets the direction of the sine)")
         self._set(
-            start=_vector2(start, "start"),
+            start=checks.vector(start, "start", "coordinate"),
             mean_velocity=velocity,
-            amplitude=_scalar(amplitude, "amplitude", nonnegative=True),
-            wavelength=_scalar(wavelength, "wavelength", positive=True),
+            amplitude=checks.number(amplitude, "amplitude", "distance", nonnegative=True),
+            wavelength=checks.number(wavelength, "wavelength", "length", positive=True),
         )
 
     def params(self) -> dict[str, Any]:  # noqa: D102
@@ -609,26 +581,25 @@ class WaypointPath(LeaderPath):
     loop: bool
 
     def __init__(self, points: Any, speed: float, loop: bool = False) -> None:
-        try:
-            array = np.asarray(points, dtype=float)
-        except (TypeError, ValueError):
-            raise ValueError("points must be an (m, 2) array of numbers") from None
-        if array.ndim != 2 or array.shape[1] != 2:
-            raise ValueError(f"points must have shape (m, 2), got {array.shape}")
-        if array.shape[0] < 2:
-            raise ValueError(f"points must hold at least 2 waypoints, got {array.shape[0]}")
-        if not np.all(np.isfinite(array)):
-            raise ValueError("points must be finite")
+        if isinstance(points, (list, tuple)) and len(points) > BOUNDS["waypoints"].high:
+            most = BOUNDS["waypoints"].high
+            raise InputError("points", f"must hold at most {most:g} waypoints, got {len(points)}")
+        array = checks.array(points, "points", (None, 2), "coordinate")
+        if array.shape[0] < BOUNDS["waypoints"].low:
+            least = BOUNDS["waypoints"].low
+            raise InputError(
+                "points", f"must hold at least {least:g} waypoints, got {array.shape[0]}"
+            )
         same = np.flatnonzero(np.all(array[1:] == array[:-1], axis=1))
         if same.size:
             k = int(same[0]) + 1
-            raise ValueError(
-                f"points[{k}] repeats points[{k - 1}]; consecutive waypoints must differ"
+            raise InputError(
+                f"points[{k}]", f"repeats points[{k - 1}]; consecutive waypoints must differ"
             )
         self._set(
             points=_readonly(array),
-            speed=_scalar(speed, "speed", positive=True),
-            loop=_flag(loop, "loop"),
+            speed=checks.number(speed, "speed", "speed", positive=True),
+            loop=checks.flag(loop, "loop"),
         )
         vertices = array
         if self.loop and np.any(array[-1] != array[0]):
@@ -694,19 +665,19 @@ def make_leader(kind: str, **params: Any) -> LeaderPath:
 
     Raises
     ------
-    ValueError
+    InputError
         For an unknown kind (the message lists the known ones), an unknown or missing
-        parameter (named), or an invalid parameter value (named).
+        parameter, or an invalid parameter value, the parameter as its field.
     """
-    cls = LEADER_KINDS.get(kind) if isinstance(kind, str) else None
-    if cls is None:
-        known = ", ".join(LEADER_KINDS)
-        raise ValueError(f"kind must be one of {known}, got {kind!r}")
+    cls = LEADER_KINDS[checks.choice(kind, "kind", list(LEADER_KINDS))]
     expected = ", ".join(cls.parameters)
     for name in params:
         if name not in cls.parameters:
-            raise ValueError(f"{name} is not a parameter of a {kind} path (parameters: {expected})")
+            raise InputError(
+                checks.field_path(None, str(name)),
+                f"is not a parameter of a {kind} path (parameters: {expected})",
+            )
     for name in cls.parameters:
         if name not in params and name not in cls.defaults:
-            raise ValueError(f"{name} is required for a {kind} path (parameters: {expected})")
+            raise InputError(name, f"is required for a {kind} path (parameters: {expected})")
     return cls(**params)

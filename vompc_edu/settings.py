@@ -19,34 +19,24 @@ rows of eq. (13).
 
 from __future__ import annotations
 
-import math
 import re
 from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any
 
-from vompc_edu.geometry import MAX_MAGNITUDE, MIN_SCALE
+from vompc_edu import checks
+from vompc_edu.checks import BOUNDS, Bound, InputError
 
 __all__ = ["BACKEND_NAMES", "CostWeights", "MPCSettings"]
 
 BACKEND_NAMES = ("direct", "qpsolvers", "cvxpy")
 GUESS_KINDS = ("rollout", "shifted")
 _SOLVER_NAME = re.compile(r"[a-z][a-z0-9_]*")
-MAX_HORIZON = 1000
-"""Largest accepted number of prediction steps."""
-MAX_ITERATIONS = 1000
-"""Largest accepted `max_iterations` and `substeps`."""
-MAX_HALFPLANE_SLOTS = 10_000
-"""Largest accepted `halfplane_slots`."""
-
-
-def _check_positive(name: str, value: float, *, allow_zero: bool = False) -> None:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ValueError(f"{name} must be a number, got {value!r}")
-    if not math.isfinite(value):
-        raise ValueError(f"{name} must be finite, got {value!r}")
-    if value < 0 or (value == 0 and not allow_zero):
-        bound = "non-negative" if allow_zero else "positive"
-        raise ValueError(f"{name} must be {bound}, got {value!r}")
+MAX_HORIZON = int(BOUNDS["horizon"].high)
+"""Largest accepted number of prediction steps (`BOUNDS["horizon"]`)."""
+MAX_ITERATIONS = int(BOUNDS["iterations"].high)
+"""Largest accepted `max_iterations` and `substeps` (`BOUNDS["iterations"]`)."""
+MAX_HALFPLANE_SLOTS = int(BOUNDS["slots"].high)
+"""Largest accepted `halfplane_slots` (`BOUNDS["slots"]`)."""
 
 
 @dataclass(frozen=True)
@@ -81,9 +71,12 @@ class CostWeights:
 
     def __post_init__(self) -> None:
         for f in fields(self):
-            _check_positive(f"weights.{f.name}", getattr(self, f.name), allow_zero=True)
+            value = checks.number(
+                getattr(self, f.name), f"weights.{f.name}", "weight", nonnegative=True
+            )
+            object.__setattr__(self, f.name, value)  # 5 and 5.0 give one record
         if self.terminal <= 0:
-            raise ValueError(f"weights.terminal must be positive, got {self.terminal!r}")
+            raise InputError("weights.terminal", f"must be positive, got {self.terminal!r}")
 
 
 @dataclass(frozen=True)
@@ -167,70 +160,58 @@ class MPCSettings:
     """OCA rows per horizon step kept in the compiled problem; 0 sizes them to the scene."""
 
     def __post_init__(self) -> None:
-        for name, low, high in (
-            ("horizon", 1, MAX_HORIZON),
-            ("max_iterations", 1, MAX_ITERATIONS),
-            ("substeps", 0, MAX_ITERATIONS),
-            ("halfplane_slots", 0, MAX_HALFPLANE_SLOTS),
-            ("vo_steps", 0, MAX_HORIZON),
+        for name, bound in (
+            ("horizon", "horizon"),
+            ("max_iterations", "iterations"),
+            ("substeps", Bound(0, MAX_ITERATIONS)),
+            ("halfplane_slots", "slots"),
+            ("vo_steps", Bound(0, MAX_HORIZON, "steps")),
         ):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < low:
-                kind = "positive" if low else "non-negative"
-                raise ValueError(f"{name} must be a {kind} integer, got {value!r}")
-            if value > high:
-                raise ValueError(f"{name} must be at most {high}, got {value!r}")
-        for name in (
-            "avoid_obstacles",
-            "avoid_robots",
-            "slack_per_row",
-            "freeze_rows",
-            "line_search",
-        ):
-            if not isinstance(getattr(self, name), bool):
-                raise ValueError(f"{name} must be true or false, got {getattr(self, name)!r}")
-        _check_positive("dt", self.dt)
-        _check_positive("tau", self.tau)
-        for name in ("dt", "tau"):
-            # the OCA rows are built without validation (`oca_rows(validate=False)`), so the
-            # periods must lie in the range its validation accepts
-            value = getattr(self, name)
-            if not MIN_SCALE <= value <= MAX_MAGNITUDE:
-                raise ValueError(
-                    f"{name} must lie in [{MIN_SCALE:g}, {MAX_MAGNITUDE:g}] s, got {value!r}"
-                )
-        _check_positive("iteration_tol", self.iteration_tol)
-        _check_positive("passing_angle", self.passing_angle, allow_zero=True)
+            object.__setattr__(self, name, checks.integer(getattr(self, name), name, bound))
+        for name in ("avoid_obstacles", "avoid_robots", "slack_per_row", "freeze_rows"):
+            checks.flag(getattr(self, name), name)
+        checks.flag(self.line_search, "line_search")
+        # the OCA rows are built without validation (`oca_rows(validate=False)`), so the
+        # periods must lie in the range its validation accepts
+        set_ = object.__setattr__  # numbers are kept as floats: 5 and 5.0 give one record
+        set_(self, "dt", checks.number(self.dt, "dt", "duration", positive=True))
+        set_(self, "tau", checks.number(self.tau, "tau", "duration", positive=True))
+        set_(
+            self,
+            "iteration_tol",
+            checks.number(self.iteration_tol, "iteration_tol", "tolerance", positive=True),
+        )
+        set_(
+            self,
+            "passing_angle",
+            checks.number(self.passing_angle, "passing_angle", nonnegative=True),
+        )
         if self.passing_angle >= 0.5:
-            raise ValueError(f"passing_angle must be below 0.5 rad, got {self.passing_angle!r}")
+            raise InputError("passing_angle", f"must be below 0.5 rad, got {self.passing_angle!r}")
         for name in ("obstacle_responsibility", "robot_responsibility"):
-            value = getattr(self, name)
-            _check_positive(name, value)
-            if value > 1:
-                raise ValueError(f"{name} must lie in (0, 1], got {value!r}")
-        if self.time_limit is not None:
-            _check_positive("time_limit", self.time_limit)
-        if not isinstance(self.weights, CostWeights):
-            raise ValueError(f"weights must be CostWeights, got {type(self.weights).__name__}")
-        if not isinstance(self.solver, str) or not _SOLVER_NAME.fullmatch(self.solver):
-            raise ValueError(
-                f"solver must be a lower-case name (letters, digits, '_'), got {self.solver!r}"
+            set_(
+                self, name, checks.number(getattr(self, name), name, Bound(0.0, 1.0), positive=True)
             )
-        if self.guess not in GUESS_KINDS:
-            known = ", ".join(GUESS_KINDS)
-            raise ValueError(f"guess must be one of {known}, got {self.guess!r}")
-        if self.backend not in BACKEND_NAMES:
-            known = ", ".join(BACKEND_NAMES)
-            raise ValueError(f"backend must be one of {known}, got {self.backend!r}")
-        if isinstance(self.fallback_solvers, str) or not isinstance(
-            self.fallback_solvers, (tuple, list)
-        ):
-            got = self.fallback_solvers
-            raise ValueError(f"fallback_solvers must be a sequence of solver names, got {got!r}")
-        for name in self.fallback_solvers:
-            if not isinstance(name, str) or not _SOLVER_NAME.fullmatch(name):
-                raise ValueError(
-                    f"fallback_solvers must hold lower-case solver names, got {name!r}"
+        if self.time_limit is not None:
+            set_(
+                self,
+                "time_limit",
+                checks.number(self.time_limit, "time_limit", "duration", positive=True),
+            )
+        if not isinstance(self.weights, CostWeights):
+            raise InputError("weights", f"must be CostWeights, got {type(self.weights).__name__}")
+        checks.text(self.solver, "solver")
+        if not _SOLVER_NAME.fullmatch(self.solver):
+            raise InputError(
+                "solver", f"must be a lower-case name (letters, digits, '_'), got {self.solver!r}"
+            )
+        checks.choice(self.guess, "guess", GUESS_KINDS)
+        checks.choice(self.backend, "backend", BACKEND_NAMES)
+        solvers = checks.strings(self.fallback_solvers, "fallback_solvers")
+        for k, name in enumerate(solvers):
+            if not _SOLVER_NAME.fullmatch(name):
+                raise InputError(
+                    f"fallback_solvers[{k}]", f"must be a lower-case solver name, got {name!r}"
                 )
         object.__setattr__(self, "fallback_solvers", tuple(self.fallback_solvers))
 
@@ -239,13 +220,13 @@ class MPCSettings:
         known = {f.name for f in fields(self)}
         for name in changes:
             if name not in known:
-                raise ValueError(f"{name}: unknown setting (known: {', '.join(sorted(known))})")
+                raise InputError(name, f"unknown setting (known: {', '.join(sorted(known))})")
         weights = changes.get("weights")
         if isinstance(weights, dict):
             names = {f.name for f in fields(CostWeights)}
             for name in weights:
                 if name not in names:
-                    raise ValueError(f"weights.{name}: unknown weight")
+                    raise InputError(f"weights.{name}", "unknown weight")
             changes["weights"] = replace(self.weights, **weights)
         return replace(self, **changes)
 

@@ -101,6 +101,7 @@ nav:
       - 7 Capstone, a study of your own: notebooks/07_capstone_study.ipynb
   - API reference:
       - api/index.md
+      - vompc_edu.checks: api/checks.md
       - vompc_edu.geometry: api/geometry.md
       - vompc_edu.models: api/models.md
       - vompc_edu.formation: api/formation.md

@@ -594,7 +594,8 @@ MALFORMED = [
      "must be finite, got nan"),
     (edit('name = "asr"', 'name = "boat"\n[model.params]\nmass = 1.0'), "model.name",
      "must be one of asr, double_integrator, got string 'boat'"),
-    (edit('name = "asr"', "name = 4"), "model.name", "must be one of asr, double_integrator, got 4"),
+    (edit('name = "asr"', "name = 4"), "model.name",
+     "must be one of asr, double_integrator, got 4"),
     # leader
     (edit('kind = "line"', 'kind = "spiral"'), "leader.kind",
      "must be one of line, circle, sine, waypoints, got string 'spiral'"),

@@ -21,10 +21,10 @@ from vompc_edu.sweep import (
     EncounterSpec,
     ResultStore,
     SweepSpecError,
-    _normalise,
     execute_tasks,
     failed_row,
     load_spec,
+    normalise,
     read_results,
     run_sweep,
     run_task,
@@ -63,7 +63,7 @@ def write(tmp_path, text, name="study.toml"):
 
 def comparable(df):
     """The table without machine-dependent columns, in run order, with one dtype per column."""
-    df = _normalise(df.copy())
+    df = normalise(df.copy())
     keep = [c for c in df.columns if c not in TIMING_COLUMNS]
     return df[keep].sort_values("run").reset_index(drop=True)
 
@@ -436,12 +436,12 @@ def test_cli_bad_arguments_exit_2_with_one_line(argv, capsys):
 def test_cli_unreachable_scheduler_exits_2(tmp_path, capsys, monkeypatch):
     import socket
 
-    from vompc_edu import sweep
+    from vompc_edu.sweep import runner
 
     with socket.socket() as s:  # a port nobody listens on
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    monkeypatch.setattr(sweep, "CONNECT_TIMEOUT", 1.0)
+    monkeypatch.setattr(runner, "CONNECT_TIMEOUT", 1.0)
     argv = ["sweep", "encounters", "--scheduler", f"tcp://127.0.0.1:{port}", "--out", str(tmp_path)]
     assert main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()

@@ -48,8 +48,6 @@ from .task import (
     worker_info,
 )
 
-_normalise = normalise  # the name the tests of the column types use
-
 __all__ = [
     "CONNECT_TIMEOUT",
     "CONTROLLER_KINDS",

@@ -40,6 +40,7 @@ __all__ = [
     "flag",
     "integer",
     "keys",
+    "listing",
     "number",
     "one_line",
     "strings",
@@ -241,7 +242,9 @@ def closest(word: str, options: Iterable[str]) -> str | None:
     return found[0] if found else None
 
 
-def _listing(names: Sequence[str], limit: int = 12) -> str:
+def listing(names: Iterable[str], limit: int = 12) -> str:
+    """`names` joined by commas, cut after `limit` with the count of all of them."""
+    names = list(names)
     shown = ", ".join(names[:limit])
     return shown + f", ... ({len(names)} in all)" if len(names) > limit else shown
 
@@ -340,7 +343,7 @@ def choice(
         return value
     given = describe(value)
     hint = closest(value, options) if isinstance(value, str) else None
-    reason = f"must be one of {_listing(list(options))}, got {given}"
+    reason = f"must be one of {listing(options)}, got {given}"
     if hint:
         reason += f" (did you mean {hint!r}?)"
     raise InputError(field, reason, source)

@@ -38,10 +38,6 @@ _TOML_WHERE = re.compile(r"\s*\((at line \d+, column \d+|at end of document)\)\s
 _BARE_KEY = re.compile(r"[A-Za-z0-9_-]+")
 
 
-def _error_text(exc: BaseException) -> str:
-    return one_line(exc) or type(exc).__name__
-
-
 def _toml_message(exc: Exception) -> str:
     message = one_line(exc)
     match = _TOML_WHERE.search(message)
@@ -87,7 +83,7 @@ def parse_toml_text(text: str | bytes, source: str = "<upload>") -> dict:
     except RecursionError:
         raise fail("invalid TOML: nested too deeply") from None
     except ValueError as exc:  # e.g. an integer literal beyond Python's digit limit
-        raise fail(f"invalid TOML: {_error_text(exc)}") from None
+        raise fail(f"invalid TOML: {one_line(exc) or type(exc).__name__}") from None
 
 
 def read_toml_file(path: Path, source: str, kind: str = "scenario file") -> bytes:

@@ -63,12 +63,6 @@ def _tolist(array: np.ndarray) -> list[float]:
     return [float(x) for x in array]
 
 
-def _listing(names: Iterable[str], limit: int = 12) -> str:
-    names = list(names)
-    shown = ", ".join(names[:limit])
-    return shown + (f", ... ({len(names)} in all)" if len(names) > limit else "")
-
-
 # ---------------------------------------------------------------------------------------------
 # records
 
@@ -337,7 +331,7 @@ class Scenario(ValueEqual):
                     more = f"; did you mean {hint!r}?" if hint else ""
                     fail(
                         f"robots[{k}].neighbours",
-                        f"unknown robot {other!r} (known: {_listing(first)}){more}",
+                        f"unknown robot {other!r} (known: {checks.listing(first)}){more}",
                     )
         object.__setattr__(self, "robots", robots)
 
@@ -393,7 +387,9 @@ class Scenario(ValueEqual):
         for k, robot in enumerate(self.robots):
             if robot.name == name:
                 return k
-        raise InputError("name", f"unknown robot {name!r} (known: {_listing(self.robot_names)})")
+        raise InputError(
+            "name", f"unknown robot {name!r} (known: {checks.listing(self.robot_names)})"
+        )
 
     def slot_positions(self, t: Any) -> np.ndarray:
         """Return the slots $p_r(t) + d_i$ [m] at times `t` [s]: shape ``t.shape + (n, 2)``."""

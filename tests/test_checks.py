@@ -95,3 +95,37 @@ def test_vector_and_array_shapes() -> None:
         checks.array([[1, 2]], "X", (None, 3))
     with pytest.raises(InputError, match="element-wise"):
         checks.array([2 * checks.MAX_MAGNITUDE], "X", (1,))
+
+
+def test_table_keys_tables_and_strings_name_the_entry() -> None:
+    assert checks.table({"a": 1}, "mpc") == {"a": 1}
+    with pytest.raises(InputError, match="must be a table, got 3") as info:
+        checks.table(3, "mpc.weights")
+    assert info.value.field == "mpc.weights"
+    with pytest.raises(InputError, match="did you mean 'horizon'") as info:
+        checks.keys({"horizn": 1}, "mpc", ("horizon", "dt"))
+    assert info.value.field == "mpc.horizn"
+    with pytest.raises(InputError, match="missing required key") as info:
+        checks.keys({}, "robots[0]", ("name",), ("name",))
+    assert info.value.field == "robots[0].name"
+    with pytest.raises(InputError) as info:
+        checks.keys({"": 1}, "scenario", ("name",))
+    assert info.value.field == "scenario.''"  # an empty key stays visible
+    assert checks.tables([{"a": 1}], "robots", "robots") == [{"a": 1}]
+    with pytest.raises(InputError, match=r"array of tables \(\[\[robots\]\]\)"):
+        checks.tables(5, "robots")
+    with pytest.raises(InputError, match="at most 1000 entries, got 1001"):
+        checks.tables([{}] * 1001, "robots", "robots")
+    with pytest.raises(InputError) as info:
+        checks.tables([{}, 2], "obstacles")
+    assert info.value.field == "obstacles[1]"
+    assert checks.strings(["osqp", "piqp"], "fallback") == ("osqp", "piqp")
+    with pytest.raises(InputError) as info:
+        checks.strings(["osqp", 2], "fallback")
+    assert (info.value.field, info.value.reason) == ("fallback[1]", "must be a string, got 2")
+
+
+def test_listing_cuts_long_lists_and_counts_them() -> None:
+    names = [f"r{k}" for k in range(20)]
+    assert checks.listing(names[:3]) == "r0, r1, r2"
+    assert checks.listing(names) == ", ".join(names[:12]) + ", ... (20 in all)"

@@ -209,6 +209,20 @@ def test_failed_rows_are_retried_on_rerun(tmp_path):
     assert set(table["status"]) == {"ok"}
 
 
+def test_existing_store_is_found_by_its_files_in_either_format(tmp_path):
+    spec = spec_from_toml(SMALL.replace("seeds = 2", "seeds = 1"), "small.toml")
+    row = failed_row(spec.tasks()[0], RuntimeError("worker lost"))
+    assert ResultStore.existing(tmp_path) is None
+    with pytest.raises(FileNotFoundError, match=r"no results\.parquet or results\.csv"):
+        read_results(tmp_path)
+    ResultStore(tmp_path, "csv").append([row])  # parts only, as an interrupted sweep leaves
+    found = ResultStore.existing(tmp_path)
+    assert (found.format, found.path.name) == ("csv", "results.csv")
+    table = read_results(tmp_path)
+    assert table["hash"].tolist() == [row["hash"]]
+    assert table["error"].tolist() == ["RuntimeError: worker lost"]
+
+
 def test_csv_format_round_trips_the_same_table(tmp_path):
     spec = spec_from_toml(SMALL.replace("seeds = 2", "seeds = 1"), "small.toml")
     run_sweep(spec, tmp_path / "p", workers=0, progress=False)

@@ -113,13 +113,13 @@ def test_formation_arrays_are_read_only_copies():
 @pytest.mark.parametrize(
     ("adjacency", "offsets", "phrase"),
     [
-        (np.zeros((2, 3)), np.zeros((2, 2)), "adjacency must be a square"),
-        (np.zeros((0, 0)), np.zeros((0, 2)), "adjacency must describe at least one robot"),
-        ([[0, 0.5], [1, 0]], np.zeros((2, 2)), "adjacency entries must be 0 or 1"),
-        ([[0, np.nan], [1, 0]], np.zeros((2, 2)), "adjacency entries must be 0 or 1"),
-        ([[1, 0], [0, 0]], np.zeros((2, 2)), "adjacency must have a zero diagonal"),
-        (np.zeros((2, 2)), np.zeros((3, 2)), "offsets must have shape"),
-        (np.zeros((2, 2)), [[0, 0], [np.inf, 0]], "offsets must be finite"),
+        (np.zeros((2, 3)), np.zeros((2, 2)), "adjacency: must be a square"),
+        (np.zeros((0, 0)), np.zeros((0, 2)), "adjacency: must describe at least one robot"),
+        ([[0, 0.5], [1, 0]], np.zeros((2, 2)), r"adjacency\[0\]\[1\]: must be 0 or 1, got 0.5"),
+        ([[0, np.nan], [1, 0]], np.zeros((2, 2)), "adjacency: must be finite"),
+        ([[1, 0], [0, 0]], np.zeros((2, 2)), r"adjacency\[0\]\[0\]: must be 0 \(a zero diagonal\)"),
+        (np.zeros((2, 2)), np.zeros((3, 2)), r"offsets: must have shape \(2, 2\), got \(3, 2\)"),
+        (np.zeros((2, 2)), [[0, 0], [np.inf, 0]], "offsets: must be finite"),
         ("abc", np.zeros((2, 2)), "adjacency"),
     ],
 )
@@ -131,12 +131,12 @@ def test_formation_rejects_malformed_input_naming_the_argument(adjacency, offset
 @pytest.mark.parametrize(
     ("lists", "phrase"),
     [
-        ([[1], [3]], r"lists\[1\] holds index 3, out of range"),
-        ([[0], []], r"lists\[0\] names robot 0 itself"),
-        ([[1, 1], []], r"lists\[0\] holds index 1 twice"),
-        ([[1.0], []], r"lists\[0\] must hold integer indices"),
-        ([], "lists must describe at least one robot"),
-        ("01", "lists must be a sequence"),
+        ([[1], [3]], r"lists\[1\]: must be between 0 and 1 \(robot indices of 2\), got 3"),
+        ([[0], []], r"lists\[0\]: names robot 0 itself"),
+        ([[1, 1], []], r"lists\[0\]: holds index 1 twice"),
+        ([[1.0], []], r"lists\[0\]: must be an integer, got 1.0"),
+        ([], "lists: must describe at least one robot"),
+        ("01", "lists: must be a sequence"),
     ],
 )
 def test_from_neighbour_lists_rejects_bad_lists(lists, phrase):
@@ -146,9 +146,9 @@ def test_from_neighbour_lists_rejects_bad_lists(lists, phrase):
 
 def test_neighbours_rejects_index_out_of_range():
     f = Formation.fully_connected(TRIANGLE)
-    with pytest.raises(ValueError, match=r"i must lie in \[0, 3\)"):
+    with pytest.raises(ValueError, match=r"i: must be between 0 and 2 \(robot indices\), got 3"):
         f.neighbours(3)
-    with pytest.raises(ValueError, match="j must be an integer"):
+    with pytest.raises(ValueError, match=r"j: must be an integer, got 1\.5"):
         f.relative_offset(0, 1.5)
 
 
@@ -344,11 +344,11 @@ def test_make_leader_rejects_bad_input_naming_the_parameter(kind, params, phrase
 
 @pytest.mark.parametrize("bad", [np.nan, np.inf, [0.0, np.nan]])
 def test_paths_reject_non_finite_times(bad):
-    with pytest.raises(ValueError, match="t must be finite"):
+    with pytest.raises(ValueError, match="t: must be finite"):
         PATHS[0].position(bad)
 
 
 @pytest.mark.parametrize("offsets", [[["a", "b"]], np.zeros((0, 2)), np.zeros(3)])
 def test_fully_connected_rejects_bad_offsets(offsets):
-    with pytest.raises(ValueError, match="offsets must"):
+    with pytest.raises(ValueError, match="offsets: must"):
         Formation.fully_connected(offsets)

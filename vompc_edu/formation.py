@@ -28,7 +28,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from vompc_edu import checks
-from vompc_edu.checks import BOUNDS, InputError
+from vompc_edu.checks import BOUNDS, Bound, InputError
 
 __all__ = [
     "LEADER_KINDS",
@@ -88,9 +88,9 @@ def _times(t: Any) -> np.ndarray:
     try:
         times = np.asarray(t, dtype=float)
     except (TypeError, ValueError):
-        raise ValueError(f"t must be a number or an array of numbers, got {t!r}") from None
+        raise InputError("t", f"must be a number or an array of numbers, got {t!r}") from None
     if not np.all(np.isfinite(times)):
-        raise ValueError("t must be finite")
+        raise InputError("t", "must be finite")
     return times
 
 
@@ -129,36 +129,27 @@ class Formation(ValueEqual):
     offsets: np.ndarray
 
     def __post_init__(self) -> None:
-        try:
-            adjacency = np.asarray(self.adjacency, dtype=float)
-        except (TypeError, ValueError):
-            raise ValueError("adjacency must be an (n, n) array of 0/1 entries") from None
-        if adjacency.ndim != 2 or adjacency.shape[0] != adjacency.shape[1]:
-            raise ValueError(
-                f"adjacency must be a square (n, n) array, got shape {adjacency.shape}"
+        adjacency = checks.array(self.adjacency, "adjacency", (None, None), None)
+        if adjacency.shape[0] != adjacency.shape[1]:
+            raise InputError(
+                "adjacency", f"must be a square (n, n) array, got shape {adjacency.shape}"
             )
         n = adjacency.shape[0]
         if n == 0:
-            raise ValueError("adjacency must describe at least one robot, got shape (0, 0)")
+            raise InputError("adjacency", "must describe at least one robot, got shape (0, 0)")
         bad = ~((adjacency == 0) | (adjacency == 1))
         if np.any(bad):
             i, j = (int(k) for k in np.argwhere(bad)[0])
-            raise ValueError(
-                f"adjacency entries must be 0 or 1, got {adjacency[i, j]!r} at ({i}, {j})"
+            raise InputError(
+                f"adjacency[{i}][{j}]", f"must be 0 or 1, got {float(adjacency[i, j])!r}"
             )
         loops = np.flatnonzero(np.diag(adjacency))
         if loops.size:
-            raise ValueError(
-                f"adjacency must have a zero diagonal, robot {int(loops[0])} lists itself"
+            k = int(loops[0])
+            raise InputError(
+                f"adjacency[{k}][{k}]", f"must be 0 (a zero diagonal), robot {k} lists itself"
             )
-        try:
-            offsets = np.asarray(self.offsets, dtype=float)
-        except (TypeError, ValueError):
-            raise ValueError("offsets must be an (n, 2) array of numbers") from None
-        if offsets.shape != (n, 2):
-            raise ValueError(f"offsets must have shape ({n}, 2), got {offsets.shape}")
-        if not np.all(np.isfinite(offsets)):
-            raise ValueError("offsets must be finite")
+        offsets = checks.array(self.offsets, "offsets", (n, 2), "coordinate")
         object.__setattr__(self, "adjacency", _readonly(adjacency))
         object.__setattr__(self, "offsets", _readonly(offsets))
 
@@ -175,35 +166,33 @@ class Formation(ValueEqual):
             $(n, 2)$ slot offsets $d_i$ [m], $n$ = ``len(lists)``.
         """
         if isinstance(lists, (str, bytes)) or not isinstance(lists, Sequence):
-            raise ValueError(f"lists must be a sequence of index sequences, got {lists!r}")
+            raise InputError(
+                "lists", f"must be a sequence of index sequences, got {checks.describe(lists)}"
+            )
         n = len(lists)
         if n == 0:
-            raise ValueError("lists must describe at least one robot")
+            raise InputError("lists", "must describe at least one robot")
         adjacency = np.zeros((n, n))
         for i, row in enumerate(lists):
             if isinstance(row, (str, bytes)) or not isinstance(row, Sequence):
-                raise ValueError(f"lists[{i}] must be a sequence of indices, got {row!r}")
+                raise InputError(
+                    f"lists[{i}]", f"must be a sequence of indices, got {checks.describe(row)}"
+                )
             for j in row:
-                if isinstance(j, (bool, np.bool_)) or not isinstance(j, (int, np.integer)):
-                    raise ValueError(f"lists[{i}] must hold integer indices, got {j!r}")
-                if not 0 <= j < n:
-                    raise ValueError(f"lists[{i}] holds index {j}, out of range for {n} robots")
+                j = checks.integer(j, f"lists[{i}]", Bound(0, n - 1, f"(robot indices of {n})"))
                 if j == i:
-                    raise ValueError(f"lists[{i}] names robot {i} itself")
+                    raise InputError(f"lists[{i}]", f"names robot {i} itself")
                 if adjacency[i, j]:
-                    raise ValueError(f"lists[{i}] holds index {j} twice")
+                    raise InputError(f"lists[{i}]", f"holds index {j} twice")
                 adjacency[i, j] = 1.0
         return cls(adjacency, offsets)
 
     @classmethod
     def fully_connected(cls, offsets: Any) -> Formation:
         """Every robot receives every other robot's information."""
-        try:
-            offsets = np.asarray(offsets, dtype=float)
-        except (TypeError, ValueError):
-            raise ValueError("offsets must be an (n, 2) array of numbers") from None
-        if offsets.ndim != 2 or offsets.shape[0] == 0:
-            raise ValueError(f"offsets must have shape (n, 2), got {offsets.shape}")
+        offsets = checks.array(offsets, "offsets", (None, 2), "coordinate")
+        if offsets.shape[0] == 0:
+            raise InputError("offsets", "must describe at least one robot, got shape (0, 2)")
         n = offsets.shape[0]
         return cls(np.ones((n, n)) - np.eye(n), offsets)
 
@@ -213,11 +202,7 @@ class Formation(ValueEqual):
         return int(self.adjacency.shape[0])
 
     def _index(self, i: Any, name: str) -> int:
-        if isinstance(i, (bool, np.bool_)) or not isinstance(i, (int, np.integer)):
-            raise ValueError(f"{name} must be an integer robot index, got {i!r}")
-        if not 0 <= i < self.n_robots:
-            raise ValueError(f"{name} must lie in [0, {self.n_robots}), got {i}")
-        return int(i)
+        return checks.integer(i, name, Bound(0, self.n_robots - 1, "(robot indices)"))
 
     def neighbours(self, i: int) -> tuple[int, ...]:
         """Return the indices $j$ with $a_{ij} = 1$ (robots whose information `i` receives)."""
@@ -259,9 +244,9 @@ class Formation(ValueEqual):
         """Slot positions $p_r + d_i$ [m]: ``(..., 2)`` leader positions to ``(..., n, 2)``."""
         p = np.asarray(leader_position, dtype=float)
         if p.ndim == 0 or p.shape[-1] != 2:
-            raise ValueError(f"leader_position must have shape (..., 2), got {p.shape}")
+            raise InputError("leader_position", f"must have shape (..., 2), got {p.shape}")
         if not np.all(np.isfinite(p)):
-            raise ValueError("leader_position must be finite")
+            raise InputError("leader_position", "must be finite")
         return p[..., None, :] + self.offsets
 
 

@@ -113,13 +113,13 @@ def test_formation_arrays_are_read_only_copies():
 @pytest.mark.parametrize(
     ("adjacency", "offsets", "phrase"),
     [
-        (np.zeros((2, 3)), np.zeros((2, 2)), "adjacency must be a square"),
-        (np.zeros((0, 0)), np.zeros((0, 2)), "adjacency must describe at least one robot"),
-        ([[0, 0.5], [1, 0]], np.zeros((2, 2)), "adjacency entries must be 0 or 1"),
-        ([[0, np.nan], [1, 0]], np.zeros((2, 2)), "adjacency entries must be 0 or 1"),
-        ([[1, 0], [0, 0]], np.zeros((2, 2)), "adjacency must have a zero diagonal"),
-        (np.zeros((2, 2)), np.zeros((3, 2)), "offsets must have shape"),
-        (np.zeros((2, 2)), [[0, 0], [np.inf, 0]], "offsets must be finite"),
+        (np.zeros((2, 3)), np.zeros((2, 2)), "adjacency: must be a square"),
+        (np.zeros((0, 0)), np.zeros((0, 2)), "adjacency: must describe at least one robot"),
+        ([[0, 0.5], [1, 0]], np.zeros((2, 2)), r"adjacency\[0\]\[1\]: must be 0 or 1, got 0.5"),
+        ([[0, np.nan], [1, 0]], np.zeros((2, 2)), "adjacency: must be finite"),
+        ([[1, 0], [0, 0]], np.zeros((2, 2)), r"adjacency\[0\]\[0\]: must be 0 \(a zero diagonal\)"),
+        (np.zeros((2, 2)), np.zeros((3, 2)), r"offsets: must have shape \(2, 2\), got \(3, 2\)"),
+        (np.zeros((2, 2)), [[0, 0], [np.inf, 0]], "offsets: must be finite"),
         ("abc", np.zeros((2, 2)), "adjacency"),
     ],
 )
@@ -131,12 +131,12 @@ def test_formation_rejects_malformed_input_naming_the_argument(adjacency, offset
 @pytest.mark.parametrize(
     ("lists", "phrase"),
     [
-        ([[1], [3]], r"lists\[1\] holds index 3, out of range"),
-        ([[0], []], r"lists\[0\] names robot 0 itself"),
-        ([[1, 1], []], r"lists\[0\] holds index 1 twice"),
-        ([[1.0], []], r"lists\[0\] must hold integer indices"),
-        ([], "lists must describe at least one robot"),
-        ("01", "lists must be a sequence"),
+        ([[1], [3]], r"lists\[1\]: must be between 0 and 1 \(robot indices of 2\), got 3"),
+        ([[0], []], r"lists\[0\]: names robot 0 itself"),
+        ([[1, 1], []], r"lists\[0\]: holds index 1 twice"),
+        ([[1.0], []], r"lists\[0\]: must be an integer, got 1.0"),
+        ([], "lists: must describe at least one robot"),
+        ("01", "lists: must be a sequence"),
     ],
 )
 def test_from_neighbour_lists_rejects_bad_lists(lists, phrase):
@@ -146,9 +146,9 @@ def test_from_neighbour_lists_rejects_bad_lists(lists, phrase):
 
 def test_neighbours_rejects_index_out_of_range():
     f = Formation.fully_connected(TRIANGLE)
-    with pytest.raises(ValueError, match=r"i must lie in \[0, 3\)"):
+    with pytest.raises(ValueError, match=r"i: must be between 0 and 2 \(robot indices\), got 3"):
         f.neighbours(3)
-    with pytest.raises(ValueError, match="j must be an integer"):
+    with pytest.raises(ValueError, match=r"j: must be an integer, got 1\.5"):
         f.relative_offset(0, 1.5)
 
 
@@ -304,33 +304,37 @@ def test_make_leader_registry_covers_every_kind():
 @pytest.mark.parametrize(
     ("kind", "params", "phrase"),
     [
-        ("spiral", {}, "kind must be one of line, circle, sine, waypoints, got 'spiral'"),
-        ("circle", {"center": [0, 0], "radiu": 1, "speed": 1}, "radiu is not a parameter"),
-        ("circle", {"center": [0, 0], "speed": 1}, "radius is required for a circle path"),
-        ("circle", {"center": [0, 0], "radius": -1, "speed": 1}, "radius must be positive"),
-        ("circle", {"center": [0, 0], "radius": 1, "speed": -1}, "speed must be non-negative"),
+        ("spiral", {}, "kind: must be one of line, circle, sine, waypoints, got string 'spiral'"),
+        ("circle", {"center": [0, 0], "radiu": 1, "speed": 1}, "radiu: is not a parameter"),
+        ("circle", {"center": [0, 0], "speed": 1}, "radius: is required for a circle path"),
+        ("circle", {"center": [0, 0], "radius": -1, "speed": 1}, "radius: must be positive"),
+        ("circle", {"center": [0, 0], "radius": 1, "speed": -1}, "speed: must be non-negative"),
         ("circle", {"center": [0, 0], "radius": 1, "speed": 1, "clockwise": 1}, "clockwise"),
-        ("line", {"start": [0, 0, 0], "velocity": [0, 0]}, r"start must have shape \(2,\)"),
-        ("line", {"start": [0, np.nan], "velocity": [0, 0]}, "start must be finite"),
+        (
+            "line",
+            {"start": [0, 0, 0], "velocity": [0, 0]},
+            "start: must be an array of 2 numbers, got 3 items",
+        ),
+        ("line", {"start": [0, np.nan], "velocity": [0, 0]}, r"start\[1\]: must be finite"),
         (
             "sine",
             {"start": [0, 0], "velocity": [0, 0], "amplitude": 1, "wavelength": 1},
-            "velocity must be non-zero",
+            "velocity: must be non-zero",
         ),
         (
             "sine",
             {"start": [0, 0], "velocity": [1, 0], "amplitude": 1, "wavelength": 0},
-            "wavelength must be positive",
+            "wavelength: must be positive",
         ),
         (
             "sine",
             {"start": [0, 0], "velocity": [1, 0], "amplitude": "1", "wavelength": 1},
-            "amplitude must be a number",
+            "amplitude: must be a number",
         ),
-        ("waypoints", {"points": [[0, 0]], "speed": 1}, "points must hold at least 2"),
-        ("waypoints", {"points": [[0, 0], [0, 0]], "speed": 1}, r"points\[1\] repeats"),
-        ("waypoints", {"points": [[0, 0], [1, 0]], "speed": 0}, "speed must be positive"),
-        ("waypoints", {"points": [0, 1], "speed": 1}, r"points must have shape \(m, 2\)"),
+        ("waypoints", {"points": [[0, 0]], "speed": 1}, "points: must hold at least 2"),
+        ("waypoints", {"points": [[0, 0], [0, 0]], "speed": 1}, r"points\[1\]: repeats"),
+        ("waypoints", {"points": [[0, 0], [1, 0]], "speed": 0}, "speed: must be positive"),
+        ("waypoints", {"points": [0, 1], "speed": 1}, r"points: must have shape \(n, 2\)"),
     ],
 )
 def test_make_leader_rejects_bad_input_naming_the_parameter(kind, params, phrase):
@@ -340,11 +344,11 @@ def test_make_leader_rejects_bad_input_naming_the_parameter(kind, params, phrase
 
 @pytest.mark.parametrize("bad", [np.nan, np.inf, [0.0, np.nan]])
 def test_paths_reject_non_finite_times(bad):
-    with pytest.raises(ValueError, match="t must be finite"):
+    with pytest.raises(ValueError, match="t: must be finite"):
         PATHS[0].position(bad)
 
 
 @pytest.mark.parametrize("offsets", [[["a", "b"]], np.zeros((0, 2)), np.zeros(3)])
 def test_fully_connected_rejects_bad_offsets(offsets):
-    with pytest.raises(ValueError, match="offsets must"):
+    with pytest.raises(ValueError, match="offsets: must"):
         Formation.fully_connected(offsets)

@@ -21,10 +21,10 @@ from vompc_edu.sweep import (
     EncounterSpec,
     ResultStore,
     SweepSpecError,
-    _normalise,
     execute_tasks,
     failed_row,
     load_spec,
+    normalise,
     read_results,
     run_sweep,
     run_task,
@@ -63,7 +63,7 @@ def write(tmp_path, text, name="study.toml"):
 
 def comparable(df):
     """The table without machine-dependent columns, in run order, with one dtype per column."""
-    df = _normalise(df.copy())
+    df = normalise(df.copy())
     keep = [c for c in df.columns if c not in TIMING_COLUMNS]
     return df[keep].sort_values("run").reset_index(drop=True)
 
@@ -130,7 +130,7 @@ def test_run_task_turns_any_exception_into_a_failed_row():
     row = run_task({"run": 3, "hash": "h", "controller": "vompc", "scenario": "not = [toml"})
     assert row["status"] == "failed"
     assert row["run"] == 3
-    assert row["error"].startswith("ScenarioError: run 3: invalid TOML")
+    assert row["error"].startswith("InputError: run 3: invalid TOML")
     assert "\n" not in row["error"]
     row = run_task(None)  # not even a mapping
     assert row["status"] == "failed"
@@ -207,6 +207,20 @@ def test_failed_rows_are_retried_on_rerun(tmp_path):
     table = read_results(tmp_path)
     assert len(table) == 3
     assert set(table["status"]) == {"ok"}
+
+
+def test_existing_store_is_found_by_its_files_in_either_format(tmp_path):
+    spec = spec_from_toml(SMALL.replace("seeds = 2", "seeds = 1"), "small.toml")
+    row = failed_row(spec.tasks()[0], RuntimeError("worker lost"))
+    assert ResultStore.existing(tmp_path) is None
+    with pytest.raises(FileNotFoundError, match=r"no results\.parquet or results\.csv"):
+        read_results(tmp_path)
+    ResultStore(tmp_path, "csv").append([row])  # parts only, as an interrupted sweep leaves
+    found = ResultStore.existing(tmp_path)
+    assert (found.format, found.path.name) == ("csv", "results.csv")
+    table = read_results(tmp_path)
+    assert table["hash"].tolist() == [row["hash"]]
+    assert table["error"].tolist() == ["RuntimeError: worker lost"]
 
 
 def test_csv_format_round_trips_the_same_table(tmp_path):
@@ -436,12 +450,12 @@ def test_cli_bad_arguments_exit_2_with_one_line(argv, capsys):
 def test_cli_unreachable_scheduler_exits_2(tmp_path, capsys, monkeypatch):
     import socket
 
-    from vompc_edu import sweep
+    from vompc_edu.sweep import runner
 
     with socket.socket() as s:  # a port nobody listens on
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    monkeypatch.setattr(sweep, "CONNECT_TIMEOUT", 1.0)
+    monkeypatch.setattr(runner, "CONNECT_TIMEOUT", 1.0)
     argv = ["sweep", "encounters", "--scheduler", f"tcp://127.0.0.1:{port}", "--out", str(tmp_path)]
     assert main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()

@@ -22,7 +22,7 @@ import datetime
 import difflib
 import math
 import re
-from collections.abc import Iterable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -35,12 +35,18 @@ __all__ = [
     "array",
     "choice",
     "closest",
+    "command_line_type",
     "describe",
     "field_path",
     "flag",
     "integer",
+    "keys",
+    "listing",
     "number",
     "one_line",
+    "strings",
+    "table",
+    "tables",
     "text",
     "vector",
     "within",
@@ -144,13 +150,24 @@ BOUNDS: Mapping[str, Bound] = {
     "iterations": Bound(1, 1000),
     "slots": Bound(0, 10_000, "rows"),
     "responsibility": Bound(MIN_SCALE, 1.0),
+    "tolerance": Bound(0.0, 1e6),
     # counts in files and studies
     "robots": Bound(1, 1000),
     "obstacles": Bound(0, 10_000),
     "waypoints": Bound(2, 10_000),
     "seeds": Bound(1, 1_000_000),
+    "seed": Bound(0, 2**63 - 1),
     "runs": Bound(1, 1_000_000),
+    "file_bytes": Bound(0, 1_000_000, "bytes"),
     "port": Bound(0, 65535),
+    # random encounters of a study
+    "encounter_obstacles": Bound(0, 100),
+    "speed_fraction": Bound(0.0, 5.0, "of the top speed"),
+    "obstacle_radius": Bound(1e-3, 1e3, "m"),
+    "path_length": Bound(1e-3, 1e6, "m"),
+    "heading_deg": Bound(-720.0, 720.0, "deg"),
+    "lateral_offset": Bound(-1e3, 1e3, "m"),
+    "clearance": Bound(0.0, 1e3, "m"),
 }
 """Every bound of the package, by the kind of quantity it limits."""
 
@@ -227,7 +244,9 @@ def closest(word: str, options: Iterable[str]) -> str | None:
     return found[0] if found else None
 
 
-def _listing(names: Sequence[str], limit: int = 12) -> str:
+def listing(names: Iterable[str], limit: int = 12) -> str:
+    """`names` joined by commas, cut after `limit` with the count of all of them."""
+    names = list(names)
     shown = ", ".join(names[:limit])
     return shown + f", ... ({len(names)} in all)" if len(names) > limit else shown
 
@@ -326,7 +345,7 @@ def choice(
         return value
     given = describe(value)
     hint = closest(value, options) if isinstance(value, str) else None
-    reason = f"must be one of {_listing(list(options))}, got {given}"
+    reason = f"must be one of {listing(options)}, got {given}"
     if hint:
         reason += f" (did you mean {hint!r}?)"
     raise InputError(field, reason, source)
@@ -396,3 +415,94 @@ def array(
         if low < limits.low or high > limits.high:
             raise InputError(field, f"must be {limits.describe()} element-wise", source)
     return result
+
+
+# ---------------------------------------------------------------------------------------------
+# tables (parsed TOML)
+
+
+def table(value: Any, field: str | None, *, source: str | None = None) -> dict[str, Any]:
+    """`value` as a dict, when it is a table (a mapping)."""
+    if not isinstance(value, Mapping):
+        raise InputError(field, f"must be a table, got {describe(value)}", source)
+    return dict(value)
+
+
+def keys(
+    mapping: Mapping[str, Any],
+    field: str | None,
+    allowed: Sequence[str],
+    required: Sequence[str] = (),
+    *,
+    source: str | None = None,
+) -> None:
+    """Check that every key of `mapping` is one of `allowed` and each of `required` is present.
+
+    An unknown key's error names its likely intent (a typo); the error's field is the key's
+    path under `field`.
+    """
+    for key in mapping:
+        if key not in allowed:
+            hint = closest(str(key), allowed)
+            reason = (
+                f"unknown key, did you mean {hint!r}?"
+                if hint
+                else (f"unknown key (allowed: {', '.join(allowed)})")
+            )
+            raise InputError(field_path(field, str(key)), reason, source)
+    for key in required:
+        if key not in mapping:
+            raise InputError(field_path(field, key), "missing required key", source)
+
+
+def tables(
+    value: Any,
+    field: str,
+    bound: str | Bound | None = None,
+    *,
+    source: str | None = None,
+) -> list[dict[str, Any]]:
+    """`value` as a list of tables (a TOML ``[[field]]`` array), its length within `bound`."""
+    if not isinstance(value, (list, tuple)):
+        raise InputError(
+            field, f"must be an array of tables ([[{field}]]), got {describe(value)}", source
+        )
+    limits = _bound(bound)
+    if limits is not None and len(value) > limits.high:
+        raise InputError(
+            field, f"must hold at most {limits.high:g} entries, got {len(value)}", source
+        )
+    return [table(item, f"{field}[{k}]", source=source) for k, item in enumerate(value)]
+
+
+def strings(value: Any, field: str | None, *, source: str | None = None) -> tuple[str, ...]:
+    """`value` as a tuple of non-empty strings (a TOML array of strings)."""
+    if isinstance(value, (str, bytes)) or not isinstance(value, (list, tuple)):
+        raise InputError(field, f"must be an array of strings, got {describe(value)}", source)
+    return tuple(text(v, f"{field or ''}[{k}]", source=source) for k, v in enumerate(value))
+
+
+def command_line_type(
+    convert: Callable[[str], Any], check: Callable[[Any], Any], what: str
+) -> Callable[[str], Any]:
+    """An argparse ``type=``: `convert` the text, then `check` the value with this module.
+
+    A failure is an ``argparse.ArgumentTypeError`` carrying only the reason; argparse puts
+    the option's name in front, so the command prints one line such as
+    ``argument --port: must be between 0 and 65535, got 70000``. `what` names the expected
+    kind when the conversion itself fails (``not an integer: 'x'``).
+    """
+    import argparse
+
+    def parse(text: str) -> Any:
+        try:
+            value = convert(text)
+        except (ValueError, OverflowError):
+            raise argparse.ArgumentTypeError(f"not {what}: {text!r}") from None
+        try:
+            return check(value)
+        except InputError as exc:
+            raise argparse.ArgumentTypeError(exc.reason) from None
+
+    parse.__name__ = what  # argparse shows it for a conversion it cannot name otherwise
+    return parse

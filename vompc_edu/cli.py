@@ -20,9 +20,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 from pathlib import Path
+
+from vompc_edu import checks
 
 __all__ = ["main"]
 
@@ -36,24 +37,10 @@ class _Parser(argparse.ArgumentParser):
         raise UsageError(message)
 
 
-def _positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not math.isfinite(value) or value <= 0:
-        raise argparse.ArgumentTypeError(f"must be a positive finite number, got {text!r}")
-    return value
-
-
-def _count(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be a non-negative integer, got {value}")
-    return value
+_positive_float = checks.command_line_type(
+    float, lambda v: checks.number(v, None, "duration", positive=True), "a number"
+)
+_count = checks.command_line_type(int, lambda v: checks.integer(v, None, minimum=0), "an integer")
 
 
 _SCHEDULER_SCHEMES = ("tcp", "tls", "ws", "wss", "inproc", "ucx")

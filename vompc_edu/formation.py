@@ -27,6 +27,9 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from vompc_edu import checks
+from vompc_edu.checks import BOUNDS, Bound, InputError
+
 __all__ = [
     "LEADER_KINDS",
     "CirclePath",
@@ -34,13 +37,14 @@ __all__ = [
     "LeaderPath",
     "LinePath",
     "SinePath",
+    "ValueEqual",
     "WaypointPath",
     "make_leader",
 ]
 
 
 # ---------------------------------------------------------------------------------------------
-# helpers shared with scenario.py
+# value equality of records holding arrays (also the scenario's records)
 
 
 def _freeze(value: Any) -> Any:
@@ -54,7 +58,7 @@ def _freeze(value: Any) -> Any:
     return value
 
 
-class _ValueEqual:
+class ValueEqual:
     """Equality and hash by field values, arrays compared element-wise.
 
     Dataclasses holding numpy arrays cannot use the generated ``__eq__`` (the truth value of
@@ -80,48 +84,13 @@ def _readonly(array: np.ndarray) -> np.ndarray:
     return array
 
 
-def _vector2(value: Any, name: str) -> np.ndarray:
-    """Return a finite 2-vector as a read-only float array, or raise naming `name`."""
-    try:
-        array = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a pair of numbers, got {value!r}") from None
-    if array.shape != (2,):
-        raise ValueError(f"{name} must have shape (2,), got {array.shape}")
-    if not np.all(np.isfinite(array)):
-        raise ValueError(f"{name} must be finite, got {array.tolist()}")
-    return _readonly(array)
-
-
-def _scalar(value: Any, name: str, *, positive: bool = False, nonnegative: bool = False) -> float:
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.number)):
-        raise ValueError(f"{name} must be a number, got {value!r}")
-    try:
-        number = float(value)
-    except OverflowError:
-        raise ValueError(f"{name} is too large, got {value!r}") from None
-    if not math.isfinite(number):
-        raise ValueError(f"{name} must be finite, got {number!r}")
-    if positive and number <= 0:
-        raise ValueError(f"{name} must be positive, got {number!r}")
-    if nonnegative and number < 0:
-        raise ValueError(f"{name} must be non-negative, got {number!r}")
-    return number
-
-
-def _flag(value: Any, name: str) -> bool:
-    if not isinstance(value, (bool, np.bool_)):
-        raise ValueError(f"{name} must be a bool, got {value!r}")
-    return bool(value)
-
-
 def _times(t: Any) -> np.ndarray:
     try:
         times = np.asarray(t, dtype=float)
     except (TypeError, ValueError):
-        raise ValueError(f"t must be a number or an array of numbers, got {t!r}") from None
+        raise InputError("t", f"must be a number or an array of numbers, got {t!r}") from None
     if not np.all(np.isfinite(times)):
-        raise ValueError("t must be finite")
+        raise InputError("t", "must be finite")
     return times
 
 
@@ -138,7 +107,7 @@ def _fmt_vec(v: np.ndarray) -> str:
 
 
 @dataclass(frozen=True, eq=False)
-class Formation(_ValueEqual):
+class Formation(ValueEqual):
     r"""Communication graph and formation offsets of $n$ robots (Assumption 1).
 
     Robot $i$'s slot is $p_r + d_i$ (module docstring: the sign convention used for the
@@ -160,36 +129,27 @@ class Formation(_ValueEqual):
     offsets: np.ndarray
 
     def __post_init__(self) -> None:
-        try:
-            adjacency = np.asarray(self.adjacency, dtype=float)
-        except (TypeError, ValueError):
-            raise ValueError("adjacency must be an (n, n) array of 0/1 entries") from None
-        if adjacency.ndim != 2 or adjacency.shape[0] != adjacency.shape[1]:
-            raise ValueError(
-                f"adjacency must be a square (n, n) array, got shape {adjacency.shape}"
+        adjacency = checks.array(self.adjacency, "adjacency", (None, None), None)
+        if adjacency.shape[0] != adjacency.shape[1]:
+            raise InputError(
+                "adjacency", f"must be a square (n, n) array, got shape {adjacency.shape}"
             )
         n = adjacency.shape[0]
         if n == 0:
-            raise ValueError("adjacency must describe at least one robot, got shape (0, 0)")
+            raise InputError("adjacency", "must describe at least one robot, got shape (0, 0)")
         bad = ~((adjacency == 0) | (adjacency == 1))
         if np.any(bad):
             i, j = (int(k) for k in np.argwhere(bad)[0])
-            raise ValueError(
-                f"adjacency entries must be 0 or 1, got {adjacency[i, j]!r} at ({i}, {j})"
+            raise InputError(
+                f"adjacency[{i}][{j}]", f"must be 0 or 1, got {float(adjacency[i, j])!r}"
             )
         loops = np.flatnonzero(np.diag(adjacency))
         if loops.size:
-            raise ValueError(
-                f"adjacency must have a zero diagonal, robot {int(loops[0])} lists itself"
+            k = int(loops[0])
+            raise InputError(
+                f"adjacency[{k}][{k}]", f"must be 0 (a zero diagonal), robot {k} lists itself"
             )
-        try:
-            offsets = np.asarray(self.offsets, dtype=float)
-        except (TypeError, ValueError):
-            raise ValueError("offsets must be an (n, 2) array of numbers") from None
-        if offsets.shape != (n, 2):
-            raise ValueError(f"offsets must have shape ({n}, 2), got {offsets.shape}")
-        if not np.all(np.isfinite(offsets)):
-            raise ValueError("offsets must be finite")
+        offsets = checks.array(self.offsets, "offsets", (n, 2), "coordinate")
         object.__setattr__(self, "adjacency", _readonly(adjacency))
         object.__setattr__(self, "offsets", _readonly(offsets))
 
@@ -206,35 +166,33 @@ class Formation(_ValueEqual):
             $(n, 2)$ slot offsets $d_i$ [m], $n$ = ``len(lists)``.
         """
         if isinstance(lists, (str, bytes)) or not isinstance(lists, Sequence):
-            raise ValueError(f"lists must be a sequence of index sequences, got {lists!r}")
+            raise InputError(
+                "lists", f"must be a sequence of index sequences, got {checks.describe(lists)}"
+            )
         n = len(lists)
         if n == 0:
-            raise ValueError("lists must describe at least one robot")
+            raise InputError("lists", "must describe at least one robot")
         adjacency = np.zeros((n, n))
         for i, row in enumerate(lists):
             if isinstance(row, (str, bytes)) or not isinstance(row, Sequence):
-                raise ValueError(f"lists[{i}] must be a sequence of indices, got {row!r}")
+                raise InputError(
+                    f"lists[{i}]", f"must be a sequence of indices, got {checks.describe(row)}"
+                )
             for j in row:
-                if isinstance(j, (bool, np.bool_)) or not isinstance(j, (int, np.integer)):
-                    raise ValueError(f"lists[{i}] must hold integer indices, got {j!r}")
-                if not 0 <= j < n:
-                    raise ValueError(f"lists[{i}] holds index {j}, out of range for {n} robots")
+                j = checks.integer(j, f"lists[{i}]", Bound(0, n - 1, f"(robot indices of {n})"))
                 if j == i:
-                    raise ValueError(f"lists[{i}] names robot {i} itself")
+                    raise InputError(f"lists[{i}]", f"names robot {i} itself")
                 if adjacency[i, j]:
-                    raise ValueError(f"lists[{i}] holds index {j} twice")
+                    raise InputError(f"lists[{i}]", f"holds index {j} twice")
                 adjacency[i, j] = 1.0
         return cls(adjacency, offsets)
 
     @classmethod
     def fully_connected(cls, offsets: Any) -> Formation:
         """Every robot receives every other robot's information."""
-        try:
-            offsets = np.asarray(offsets, dtype=float)
-        except (TypeError, ValueError):
-            raise ValueError("offsets must be an (n, 2) array of numbers") from None
-        if offsets.ndim != 2 or offsets.shape[0] == 0:
-            raise ValueError(f"offsets must have shape (n, 2), got {offsets.shape}")
+        offsets = checks.array(offsets, "offsets", (None, 2), "coordinate")
+        if offsets.shape[0] == 0:
+            raise InputError("offsets", "must describe at least one robot, got shape (0, 2)")
         n = offsets.shape[0]
         return cls(np.ones((n, n)) - np.eye(n), offsets)
 
@@ -244,11 +202,7 @@ class Formation(_ValueEqual):
         return int(self.adjacency.shape[0])
 
     def _index(self, i: Any, name: str) -> int:
-        if isinstance(i, (bool, np.bool_)) or not isinstance(i, (int, np.integer)):
-            raise ValueError(f"{name} must be an integer robot index, got {i!r}")
-        if not 0 <= i < self.n_robots:
-            raise ValueError(f"{name} must lie in [0, {self.n_robots}), got {i}")
-        return int(i)
+        return checks.integer(i, name, Bound(0, self.n_robots - 1, "(robot indices)"))
 
     def neighbours(self, i: int) -> tuple[int, ...]:
         """Return the indices $j$ with $a_{ij} = 1$ (robots whose information `i` receives)."""
@@ -290,9 +244,9 @@ class Formation(_ValueEqual):
         """Slot positions $p_r + d_i$ [m]: ``(..., 2)`` leader positions to ``(..., n, 2)``."""
         p = np.asarray(leader_position, dtype=float)
         if p.ndim == 0 or p.shape[-1] != 2:
-            raise ValueError(f"leader_position must have shape (..., 2), got {p.shape}")
+            raise InputError("leader_position", f"must have shape (..., 2), got {p.shape}")
         if not np.all(np.isfinite(p)):
-            raise ValueError("leader_position must be finite")
+            raise InputError("leader_position", "must be finite")
         return p[..., None, :] + self.offsets
 
 
@@ -390,7 +344,10 @@ class LinePath(LeaderPath):
     mean_velocity: np.ndarray
 
     def __init__(self, start: Any, velocity: Any) -> None:
-        self._set(start=_vector2(start, "start"), mean_velocity=_vector2(velocity, "velocity"))
+        self._set(
+            start=checks.vector(start, "start", "coordinate"),
+            mean_velocity=checks.vector(velocity, "velocity", "velocity"),
+        )
 
     def params(self) -> dict[str, Any]:  # noqa: D102
         return {"start": self.start, "velocity": self.mean_velocity}
@@ -455,11 +412,11 @@ class CirclePath(LeaderPath):
         clockwise: bool = False,
     ) -> None:
         self._set(
-            center=_vector2(center, "center"),
-            radius=_scalar(radius, "radius", positive=True),
-            speed=_scalar(speed, "speed", nonnegative=True),
-            phase=_scalar(phase, "phase"),
-            clockwise=_flag(clockwise, "clockwise"),
+            center=checks.vector(center, "center", "coordinate"),
+            radius=checks.number(radius, "radius", "length", positive=True),
+            speed=checks.number(speed, "speed", "speed", nonnegative=True),
+            phase=checks.number(phase, "phase", "angle"),
+            clockwise=checks.flag(clockwise, "clockwise"),
         )
 
     def params(self) -> dict[str, Any]:  # noqa: D102
@@ -532,14 +489,14 @@ class SinePath(LeaderPath):
     wavelength: float
 
     def __init__(self, start: Any, velocity: Any, amplitude: float, wavelength: float) -> None:
-        velocity = _vector2(velocity, "velocity")
+        velocity = checks.vector(velocity, "velocity", "velocity")
         if not np.any(velocity):
-            raise ValueError("velocity must be non-zero (it sets the direction of the sine)")
+            raise InputError("velocity", "must be non-zero (it sets the direction of the sine)")
         self._set(
-            start=_vector2(start, "start"),
+            start=checks.vector(start, "start", "coordinate"),
             mean_velocity=velocity,
-            amplitude=_scalar(amplitude, "amplitude", nonnegative=True),
-            wavelength=_scalar(wavelength, "wavelength", positive=True),
+            amplitude=checks.number(amplitude, "amplitude", "distance", nonnegative=True),
+            wavelength=checks.number(wavelength, "wavelength", "length", positive=True),
         )
 
     def params(self) -> dict[str, Any]:  # noqa: D102
@@ -609,26 +566,25 @@ class WaypointPath(LeaderPath):
     loop: bool
 
     def __init__(self, points: Any, speed: float, loop: bool = False) -> None:
-        try:
-            array = np.asarray(points, dtype=float)
-        except (TypeError, ValueError):
-            raise ValueError("points must be an (m, 2) array of numbers") from None
-        if array.ndim != 2 or array.shape[1] != 2:
-            raise ValueError(f"points must have shape (m, 2), got {array.shape}")
-        if array.shape[0] < 2:
-            raise ValueError(f"points must hold at least 2 waypoints, got {array.shape[0]}")
-        if not np.all(np.isfinite(array)):
-            raise ValueError("points must be finite")
+        if isinstance(points, (list, tuple)) and len(points) > BOUNDS["waypoints"].high:
+            most = BOUNDS["waypoints"].high
+            raise InputError("points", f"must hold at most {most:g} waypoints, got {len(points)}")
+        array = checks.array(points, "points", (None, 2), "coordinate")
+        if array.shape[0] < BOUNDS["waypoints"].low:
+            least = BOUNDS["waypoints"].low
+            raise InputError(
+                "points", f"must hold at least {least:g} waypoints, got {array.shape[0]}"
+            )
         same = np.flatnonzero(np.all(array[1:] == array[:-1], axis=1))
         if same.size:
             k = int(same[0]) + 1
-            raise ValueError(
-                f"points[{k}] repeats points[{k - 1}]; consecutive waypoints must differ"
+            raise InputError(
+                f"points[{k}]", f"repeats points[{k - 1}]; consecutive waypoints must differ"
             )
         self._set(
             points=_readonly(array),
-            speed=_scalar(speed, "speed", positive=True),
-            loop=_flag(loop, "loop"),
+            speed=checks.number(speed, "speed", "speed", positive=True),
+            loop=checks.flag(loop, "loop"),
         )
         vertices = array
         if self.loop and np.any(array[-1] != array[0]):
@@ -694,19 +650,19 @@ def make_leader(kind: str, **params: Any) -> LeaderPath:
 
     Raises
     ------
-    ValueError
+    InputError
         For an unknown kind (the message lists the known ones), an unknown or missing
-        parameter (named), or an invalid parameter value (named).
+        parameter, or an invalid parameter value, the parameter as its field.
     """
-    cls = LEADER_KINDS.get(kind) if isinstance(kind, str) else None
-    if cls is None:
-        known = ", ".join(LEADER_KINDS)
-        raise ValueError(f"kind must be one of {known}, got {kind!r}")
+    cls = LEADER_KINDS[checks.choice(kind, "kind", list(LEADER_KINDS))]
     expected = ", ".join(cls.parameters)
     for name in params:
         if name not in cls.parameters:
-            raise ValueError(f"{name} is not a parameter of a {kind} path (parameters: {expected})")
+            raise InputError(
+                checks.field_path(None, str(name)),
+                f"is not a parameter of a {kind} path (parameters: {expected})",
+            )
     for name in cls.parameters:
         if name not in params and name not in cls.defaults:
-            raise ValueError(f"{name} is required for a {kind} path (parameters: {expected})")
+            raise InputError(name, f"is required for a {kind} path (parameters: {expected})")
     return cls(**params)

@@ -20,17 +20,9 @@ DEFAULT_MAX_SANDBOXES = 8
 
 
 def _integer(field: str, bound: str | None = None, minimum: int | None = None):
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
-        try:
-            return checks.integer(value, field, bound, minimum=minimum)
-        except checks.InputError as exc:
-            raise argparse.ArgumentTypeError(exc.reason) from None
-
-    return parse
+    return checks.command_line_type(
+        int, lambda value: checks.integer(value, field, bound, minimum=minimum), "an integer"
+    )
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

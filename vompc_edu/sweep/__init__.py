@@ -21,7 +21,7 @@ execution and row), `store` (the results table on disk) and `runner` (running th
 runs on Dask).
 """
 
-from vompc_edu.sim import CONTROLLER_KINDS
+from vompc_edu.controllers import CONTROLLER_KINDS
 
 from .encounters import MAX_ENCOUNTER_OBSTACLES, PLACEMENT_ATTEMPTS, EncounterSpec
 from .runner import CONNECT_TIMEOUT, SweepSummary, execute_tasks, run_sweep

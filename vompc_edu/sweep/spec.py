@@ -22,10 +22,10 @@ import numpy as np
 
 from vompc_edu import checks
 from vompc_edu.checks import BOUNDS, MAX_NAME_LENGTH, InputError, one_line, within
+from vompc_edu.controllers import CONTROLLER_KINDS
 from vompc_edu.scenario import Scenario, load_scenario, scenario_from_dict
 from vompc_edu.scenario.resources import Packaged, is_path, parse_toml_text, read_toml_file
 from vompc_edu.settings import CostWeights, MPCSettings
-from vompc_edu.sim import CONTROLLER_KINDS
 
 from .encounters import ENCOUNTER_KEYS, EncounterSpec
 from .store import FORMATS

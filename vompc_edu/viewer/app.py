@@ -47,8 +47,9 @@ import time
 import numpy as np
 
 from vompc_edu.checks import InputError
+from vompc_edu.controllers import check_kind
 from vompc_edu.scenario import Scenario, load_scenario
-from vompc_edu.sim import CONTROLLER_KINDS, Simulation
+from vompc_edu.sim import Simulation
 from vompc_edu.viewer import _viser_compat as compat
 from vompc_edu.viewer.actions import EXPORT_GIF_FRAMES, Actions
 from vompc_edu.viewer.camera import camera_pose, place_camera, world_bounds
@@ -82,7 +83,7 @@ class ViewerApp(GuiState, FieldEdits, Actions):
     scenario
         A `vompc_edu.scenario.Scenario` or the name or path of one.
     controller
-        One of `vompc_edu.sim.CONTROLLER_KINDS`.
+        One of `vompc_edu.controllers.CONTROLLER_KINDS`.
     simulation
         An already built `Simulation` of `scenario` (skips building a second one).
     first
@@ -110,10 +111,7 @@ class ViewerApp(GuiState, FieldEdits, Actions):
     ) -> None:
         if isinstance(scenario, str):
             scenario = load_scenario(scenario)
-        if controller not in CONTROLLER_KINDS:
-            raise ValueError(
-                f"controller must be one of {', '.join(CONTROLLER_KINDS)}, got {controller!r}"
-            )
+        check_kind(controller)
         self.server = server
         self.wake = threading.Event() if wake is None else wake
         """Set by every callback so the loop thread ticks at once."""

@@ -11,9 +11,10 @@ from __future__ import annotations
 import numpy as np
 
 from vompc_edu.backends import UnknownSolverError, resolve_solver
+from vompc_edu.checks import InputError
+from vompc_edu.controllers import check_kind
 from vompc_edu.mpc import Obstacles
 from vompc_edu.scenario import ObstacleSpec, ScenarioError
-from vompc_edu.sim import CONTROLLER_KINDS
 from vompc_edu.viewer.gui import mpc_changes, solver_options
 from vompc_edu.viewer.jobs import short
 from vompc_edu.viewer.limits import number, vector
@@ -55,10 +56,10 @@ class FieldEdits:
     def _apply_controller(self, _key, kind, client) -> None:
         if kind == self.controller:
             return
-        if kind not in CONTROLLER_KINDS:
-            self._refuse(
-                f"controller must be one of {', '.join(CONTROLLER_KINDS)}, got {kind!r}", client
-            )
+        try:
+            check_kind(kind)
+        except InputError as exc:
+            self._refuse(str(exc), client)
             self._write(self.gui.controller, value=self.controller)
             return
         try:

@@ -18,9 +18,9 @@ import numpy as np
 
 from vompc_edu import checks
 from vompc_edu.backends import available_solvers
+from vompc_edu.controllers import CONTROLLER_KINDS
 from vompc_edu.scenario import list_scenarios
 from vompc_edu.settings import BACKEND_NAMES, CostWeights
-from vompc_edu.sim import CONTROLLER_KINDS
 from vompc_edu.viewer import limits
 from vompc_edu.viewer.legend import legend_html
 from vompc_edu.viewer.readouts import LivePlots

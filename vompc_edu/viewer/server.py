@@ -14,8 +14,8 @@ import sys
 import time
 from dataclasses import dataclass
 
+from vompc_edu.controllers import check_kind
 from vompc_edu.scenario import Scenario, load_scenario
-from vompc_edu.sim import CONTROLLER_KINDS
 from vompc_edu.viewer import _viser_compat as compat
 from vompc_edu.viewer.jobs import first_step
 from vompc_edu.viewer.loop import ViewerLoop
@@ -148,10 +148,7 @@ def start_viewer(
     random digits) is printed.
     """
     check_mode(mode, max_sandboxes)
-    if controller not in CONTROLLER_KINDS:
-        raise ValueError(
-            f"controller must be one of {', '.join(CONTROLLER_KINDS)}, got {controller!r}"
-        )
+    check_kind(controller)
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     first = first_step(sc, controller)  # one line, before any server starts
     warning = exposure_warning(host, port)

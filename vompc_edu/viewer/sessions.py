@@ -102,7 +102,7 @@ class SessionHub:
     scenario
         The `Scenario` every session starts from.
     controller
-        One of `vompc_edu.sim.CONTROLLER_KINDS`.
+        One of `vompc_edu.controllers.CONTROLLER_KINDS`.
     mode
         One of `MODES`.
     max_sandboxes

@@ -92,3 +92,13 @@ def test_scenario_from_text_runs_and_reports_the_broken_field(monkeypatch, capsy
     out = run_example("06_scenario_from_text.py", monkeypatch=monkeypatch, capsys=capsys)
     assert "two_robots: 0 collisions" in out
     assert "error: broken.toml: obstacles[0].radius: must be positive" in out
+
+
+def test_top_level_api_names_what_it_exports():
+    import vompc_edu
+
+    assert set(vompc_edu.__all__) - {"__version__"} == set(vompc_edu._PUBLIC)
+    for name, module in vompc_edu._PUBLIC.items():
+        assert getattr(vompc_edu, name) is getattr(__import__(module, fromlist=[name]), name)
+    with pytest.raises(AttributeError, match="no attribute 'nope'"):
+        _ = vompc_edu.nope

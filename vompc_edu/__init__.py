@@ -42,9 +42,9 @@ _PUBLIC: dict[str, str] = {
     # controllers and their settings
     "VOMPCController": "vompc_edu.mpc",
     "ORCAController": "vompc_edu.baselines",
-    "Obstacles": "vompc_edu.mpc",
-    "TeamPlan": "vompc_edu.mpc",
-    "StepResult": "vompc_edu.mpc",
+    "Obstacles": "vompc_edu.plans",
+    "TeamPlan": "vompc_edu.plans",
+    "StepResult": "vompc_edu.plans",
     "MPCSettings": "vompc_edu.settings",
     "CostWeights": "vompc_edu.settings",
     # models and formation
@@ -65,9 +65,12 @@ _PUBLIC: dict[str, str] = {
     "solver_table": "vompc_edu.backends",
     # input errors
     "InputError": "vompc_edu.checks",
+    "CONTROLLERS": "vompc_edu.controllers",
+    "make_controller": "vompc_edu.controllers",
 }
 
 __all__ = [
+    "CONTROLLERS",
     "ASRModel",
     "CostWeights",
     "DoubleIntegrator",
@@ -93,6 +96,7 @@ __all__ = [
     "list_scenarios",
     "load_scenario",
     "load_spec",
+    "make_controller",
     "make_leader",
     "make_model",
     "make_report",
@@ -110,11 +114,13 @@ if TYPE_CHECKING:
     from vompc_edu.backends import available_solvers, make_solver, solver_table
     from vompc_edu.baselines import ORCAController
     from vompc_edu.checks import InputError
+    from vompc_edu.controllers import CONTROLLERS, make_controller
     from vompc_edu.formation import Formation, make_leader
     from vompc_edu.geometry import HalfPlane, TruncatedVO, oca_halfplane, oca_rows
     from vompc_edu.metrics import Metrics, closed_loop_cost, compute_metrics
     from vompc_edu.models import ASRModel, DoubleIntegrator, RobotModel, make_model
-    from vompc_edu.mpc import Obstacles, StepResult, TeamPlan, VOMPCController
+    from vompc_edu.mpc import VOMPCController
+    from vompc_edu.plans import Obstacles, StepResult, TeamPlan
     from vompc_edu.report import make_report
     from vompc_edu.scenario import Scenario, list_scenarios, load_scenario, scenario_from_toml
     from vompc_edu.settings import CostWeights, MPCSettings

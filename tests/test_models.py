@@ -478,6 +478,11 @@ def test_each_compiled_entry_point_has_a_single_specialisation(model):
         model.rollout(xx, np.stack((uu, uu)), 0.4)
         model.step(xx, uu, 0.4, check=False)
         model.step_with_jacobians(xx, uu, 0.4, 2, check=False)
+    # the unchecked horizon kernel takes what the controller gives it: C-contiguous float64
+    n, nx, nu = 3, model.nx, model.nu
+    out = (np.empty((n, nx)), np.empty((n, nx, nx)), np.empty((n, nx, nu)), np.empty((n, nx)),
+           np.empty((n, 4, nx)), np.empty((n, 4)))  # fmt: skip
+    assert model.linearise_into(x[:n].copy(), u[:n].copy(), 0.4, 2, out)
     for kernel in dataclasses.astuple(model._kernels):
         assert len(kernel.signatures) == 1, kernel
 
@@ -756,9 +761,13 @@ def test_unknown_model_or_parameter_is_rejected_with_the_known_names():
         make_model("auv")
     with pytest.raises(ValueError, match="got string 'ASR'"):
         make_model("ASR")
-    with pytest.raises(ValueError, match=r"unknown parameter 'masss' for model 'asr'.*mass"):
+    with pytest.raises(
+        ValueError, match=r"masss: unknown parameter of model 'asr'.*did you mean 'mass'"
+    ):
         make_model("asr", masss=1.0)
-    with pytest.raises(ValueError, match="unknown parameter 'yaw_inertia'"):
+    with pytest.raises(
+        ValueError, match="yaw_inertia: unknown parameter of model 'double_integrator'"
+    ):
         make_model("double_integrator", yaw_inertia=1.0)
     with pytest.raises(
         ValueError, match=r"input_bound: must be an array of 3 numbers, got 2 items"

@@ -587,7 +587,7 @@ MALFORMED = [
     (edit('name = "asr"', 'name = "boat"'), "model.name",
      "must be one of asr, double_integrator, got string 'boat'"),
     (edit('name = "asr"', 'name = "asr"\n[model.params]\nwheels = 3'), "model.params.wheels",
-     "unknown parameter 'wheels'"),
+     "unknown parameter of model 'asr'"),
     (edit('name = "asr"', 'name = "asr"\n[model.params]\nmass = -1.0'), "model.params.mass",
      "must be positive, got -1.0"),
     (edit('name = "asr"', 'name = "asr"\n[model.params]\nmass = nan'), "model.params.mass",

@@ -538,7 +538,6 @@ def check_params(params: Mapping[str, Any], known: list[str], model: str) -> Non
         hint = checks.closest(unknown[0], known)
         more = f" (did you mean {hint!r}?)" if hint else ""
         raise InputError(
-            None,
-            f"unknown parameter {unknown[0]!r} for model {model!r}{more}; "
-            f"known parameters: {', '.join(known)}",
+            checks.field_path(None, unknown[0]),
+            f"unknown parameter of model {model!r}{more}; known parameters: {', '.join(known)}",
         )

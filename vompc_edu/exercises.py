@@ -312,13 +312,14 @@ def _formation_cases(rng: np.random.Generator) -> list[_Case]:
         horizon=5, avoid_robots=False, avoid_obstacles=False, weights=CostWeights(formation=w_f)
     )
     N = settings.horizon
-    for label, n_robots, neighbours in (
+    teams: tuple[tuple[str, int, tuple[int, ...]], ...] = (  # (label, robots, neighbours)
         ("no neighbour", 2, ()),
         ("one neighbour", 2, (1,)),
         ("two neighbours", 3, (1, 2)),
         ("a neighbour further down the list", 4, (3,)),
         ("neighbour sits exactly on its target", 2, (1,)),
-    ):
+    )
+    for label, n_robots, neighbours in teams:
         offsets = rng.uniform(-1, 1, (n_robots, 2))
         ctl = VOMPCController(
             model,
@@ -384,10 +385,11 @@ def _along_cases(rng: np.random.Generator) -> list[_Case]:
         guess[:, 3] = 0.3
         guess[:, 5] = 0.1
         guess[:, :2] += rng.normal(0.0, 0.05, (N, 2))
+        # ahead on a collision course; overlapping (the fields are declared as arrays)
         obstacles = Obstacles(
-            positions=[[2.4, 0.2], [0.35, -0.1]],  # ahead on a collision course; overlapping
-            velocities=[[-0.25, 0.0], [0.0, 0.0]],
-            radii=[0.35, 0.2],
+            positions=np.array([[2.4, 0.2], [0.35, -0.1]]),
+            velocities=np.array([[-0.25, 0.0], [0.0, 0.0]]),
+            radii=np.array([0.35, 0.2]),
         )
         rows = ctl.oca_rows_along(guess, obstacles, None)
         for k in (0, 1, N // 2, N - 1):

@@ -72,7 +72,7 @@ class ValueEqual:
     def __eq__(self, other: object) -> bool:
         if type(other) is not type(self):
             return NotImplemented
-        return self._key() == other._key()  # type: ignore[attr-defined]
+        return self._key() == other._key()
 
     def __hash__(self) -> int:
         return hash((type(self).__name__, self._key()))
@@ -564,6 +564,13 @@ class WaypointPath(LeaderPath):
     points: np.ndarray
     speed: float
     loop: bool
+    # derived from the parameters in `__init__`
+    _vertices: np.ndarray
+    """Polyline vertices $(k, 2)$ [m]: the waypoints, closed when looping."""
+    _directions: np.ndarray
+    """Unit direction $(k - 1, 2)$ of each segment."""
+    _cumulative: np.ndarray
+    """Arc length $(k,)$ [m] at each vertex, from 0 to $L$."""
 
     def __init__(self, points: Any, speed: float, loop: bool = False) -> None:
         if isinstance(points, (list, tuple)) and len(points) > BOUNDS["waypoints"].high:

@@ -922,8 +922,12 @@ def oca_halfplane(
     HalfPlane
     """
     agents = zip(_AGENTS, (p_a, v_a, p_b, v_b), strict=True)
+    pa, va, pb, vb = (checks.array(val, name, (2,)) for name, val in agents)
     rows = oca_rows(
-        *(checks.array(val, name, (2,)) for name, val in agents),
+        pa,
+        va,
+        pb,
+        vb,
         _positive(radius, "radius"),
         _positive(tau, "tau"),
         _positive(dt, "dt"),

@@ -21,6 +21,7 @@ from collections import Counter
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 __all__ = [
     "ENCOUNTER_MARGIN",
@@ -286,10 +287,10 @@ def closest_approach(start: np.ndarray, end: np.ndarray) -> np.ndarray:
 
 
 def swept_contacts(
-    samples: np.ndarray,
-    radii: np.ndarray,
-    obstacles: np.ndarray | None = None,
-    obstacle_radii: np.ndarray | None = None,
+    samples: ArrayLike,
+    radii: ArrayLike,
+    obstacles: ArrayLike | None = None,
+    obstacle_radii: ArrayLike | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Which pairs came closer than the sum of their body radii over a run of samples.
 
@@ -326,10 +327,10 @@ def _swept_distance(rel: np.ndarray) -> np.ndarray:
 
 
 def clearances(
-    positions: np.ndarray,
-    radii: np.ndarray,
-    obstacle_positions: np.ndarray,
-    obstacle_radii: np.ndarray,
+    positions: ArrayLike,
+    radii: ArrayLike,
+    obstacle_positions: ArrayLike,
+    obstacle_radii: ArrayLike,
 ) -> np.ndarray:
     """Each robot's distance to the nearest obstacle or other robot minus both radii [m].
 
@@ -357,7 +358,7 @@ def clearances(
     return out
 
 
-def shape_error(positions: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+def shape_error(positions: ArrayLike, offsets: ArrayLike) -> np.ndarray:
     r"""Team shape error `(...)` [m] of positions `(..., n, 2)` [m] and offsets `(n, 2)` [m].
 
     With $e_i = p_i - d_i$ and their centroid $\bar e = \frac1n \sum_i e_i$,
@@ -381,12 +382,12 @@ def shape_error(positions: np.ndarray, offsets: np.ndarray) -> np.ndarray:
 
 
 def encounter_mask(
-    obstacle_distance: np.ndarray,
-    contact: np.ndarray,
+    obstacle_distance: ArrayLike,
+    contact: ArrayLike,
     margin: float = ENCOUNTER_MARGIN,
     *,
-    vo_radius: np.ndarray | None = None,
-    relative_speed: np.ndarray | None = None,
+    vo_radius: ArrayLike | None = None,
+    relative_speed: ArrayLike | None = None,
     tau: float | None = None,
 ) -> np.ndarray:
     r"""Sample instants `(samples,)` at which some robot meets some obstacle.

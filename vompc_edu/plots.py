@@ -308,13 +308,15 @@ def animation_writer(path: str | Path, fps: float):
     """The matplotlib writer for `path`'s suffix, or `ValueError` naming what is missing."""
     from matplotlib import animation
 
+    # matplotlib's stubs declare `fps: int`, but its writers take any positive rate (the
+    # frame interval is 1000 / fps ms), and `fps` here may be fractional: the stubs are wrong
     suffix = Path(path).suffix.lower()
     if suffix == ".gif":
-        return animation.PillowWriter(fps=fps)
+        return animation.PillowWriter(fps=fps)  # type: ignore[arg-type]
     if suffix == ".mp4":
         if not animation.writers.is_available("ffmpeg"):
             raise ValueError(f"{path}: an .mp4 needs ffmpeg, which is not installed; use .gif")
-        return animation.FFMpegWriter(fps=fps)
+        return animation.FFMpegWriter(fps=fps)  # type: ignore[arg-type]
     raise ValueError(f"{path}: animation must be {' or '.join(ANIMATION_SUFFIXES)}")
 
 

@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 __all__ = [
     "CONTROLLER_LABELS",
@@ -145,7 +146,7 @@ def _shape_columns(group, *, spread: bool = False) -> dict[str, float]:
     return out
 
 
-def speed_bins(fractions, n_bins: int) -> np.ndarray:
+def speed_bins(fractions: ArrayLike, n_bins: int) -> np.ndarray:
     """`n_bins` equal-width bin edges over the obstacle speed fractions.
 
     The range is widened to multiples of 0.05, so a study drawn from [0.2, 0.8] gets edges
@@ -264,7 +265,7 @@ def summary_tables(df) -> dict[str, Any]:
         binned = ok.assign(
             speed_bin=pd.cut(
                 ok["obstacle_speed_fraction"].astype(float),
-                edges,
+                edges.tolist(),  # the edges as a sequence of floats, as pandas-stubs declare
                 labels=labels,
                 include_lowest=True,
             )
@@ -402,7 +403,7 @@ def _format(value: Any) -> str:
     if isinstance(value, (float, np.floating)):
         if not math.isfinite(value):
             return "-"
-        if value != 0 and abs(value) < 1e-3:
+        if value != 0 and abs(float(value)) < 1e-3:
             return f"{value:.2e}"
         return f"{value:.3f}"
     return str(value).replace("|", "\\|")

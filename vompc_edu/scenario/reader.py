@@ -229,5 +229,6 @@ def load_scenario(name_or_path: str | os.PathLike[str]) -> Scenario:
     if is_path(name_or_path):
         source = os.fspath(name_or_path)
         return scenario_from_toml(read_toml_file(Path(source), source), source)
+    assert isinstance(name_or_path, str), "is_path is true for every PathLike"
     raw = PACKAGED_SCENARIOS.read_bytes(name_or_path)
     return scenario_from_toml(raw, f"{name_or_path}.toml")

@@ -162,13 +162,15 @@ class EncounterSpec:
         taken = {o.name for o in scenario.obstacles} if self.keep_obstacles else set()
         count = int(rng.integers(self.count[0], self.count[1] + 1))
         placed = []
+        window = self.arrival if self.arrival is not None else self.distance
+        assert window is not None, "__post_init__ requires one of arrival and distance"
         for j in range(count):
             for _attempt in range(PLACEMENT_ATTEMPTS):
                 target = int(rng.integers(n_robots))
                 fraction = float(rng.uniform(*self.speed))
                 heading = float(rng.uniform(*self.heading))
                 radius = float(rng.uniform(*self.radius))
-                when = float(rng.uniform(*(self.arrival or self.distance)))
+                when = float(rng.uniform(*window))
                 lateral = float(rng.uniform(*self.offset))
                 speed = fraction * vmax
                 t_a = when if self.arrival is not None else when / speed

@@ -290,15 +290,21 @@ def _run_pending(
     connect_timeout: float,
 ) -> tuple[int, int, int]:
     """Check the solvers where the runs execute, then run; `(workers, ran, failed)`."""
-    options = {
-        "progress": progress,
-        "description": spec.name,
-        "flush_rows": flush_rows,
-        "flush_seconds": flush_seconds,
-    }
+
+    def execute(client) -> tuple[int, int]:
+        return execute_tasks(
+            pending,
+            store,
+            client,
+            progress=progress,
+            description=spec.name,
+            flush_rows=flush_rows,
+            flush_seconds=flush_seconds,
+        )
+
     if workers == 0:
         spec.check_solvers(worker_info()["solvers"])
-        return (0, *execute_tasks(pending, store, None, **options))
+        return (0, *execute(None))
     n = workers if (workers or scheduler) else _default_workers(len(pending))
     with _dask_client(scheduler, n, connect_timeout) as client:
         info = client.submit(worker_info, pure=False).result()
@@ -310,7 +316,7 @@ def _run_pending(
                 file=sys.stderr,
             )
         n_workers = len(client.scheduler_info().get("workers", {}))
-        return (n_workers, *execute_tasks(pending, store, client, **options))
+        return (n_workers, *execute(client))
 
 
 @contextlib.contextmanager

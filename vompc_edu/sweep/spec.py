@@ -142,9 +142,11 @@ class SweepSpec:
         `seed` (None without encounters), `values` (the grid point), `encounter` (the
         drawn obstacles).
         """
-        if self._tasks is None:
-            object.__setattr__(self, "_tasks", self._build_tasks())
-        return [dict(t) for t in self._tasks]
+        tasks = self._tasks
+        if tasks is None:
+            tasks = self._build_tasks()
+            object.__setattr__(self, "_tasks", tasks)
+        return [dict(t) for t in tasks]
 
     def _scenario_for(self, point: Mapping[str, Any]) -> tuple[Scenario, str]:
         scenario = self.base
@@ -212,7 +214,7 @@ class SweepSpec:
                         obstacles = [o.to_dict() for o in scenario.obstacles] + obstacles
                     run_scenario = scenario.with_obstacles(obstacles)
                 text = run_scenario.to_toml()
-                task = {
+                task: dict[str, Any] = {
                     "run": len(tasks),
                     "study": self.name,
                     "controller": controller,
@@ -344,13 +346,14 @@ def _base_scenario(base: dict, inline: dict, source: str, directory: Path | None
         )
     if "scenario" in base:
         ref = checks.text(base["scenario"], "base.scenario")
+        target: str | Path = ref
         if is_path(ref):
             path = Path(ref)
             if not path.is_absolute() and directory is not None:
                 path = Path(directory) / path
-            ref = path
+            target = path
         try:
-            return load_scenario(ref)
+            return load_scenario(target)
         except InputError as exc:
             raise InputError("base.scenario", str(exc)) from None
     if inline:
@@ -562,7 +565,7 @@ def _parse_variants(
                 f"a variant's name must be letters, digits, '-' or '_' (at most {MAX_NAME_LENGTH})",
             )
         body = checks.table(body, path)
-        as_grid = {}
+        as_grid: dict[str, Any] = {}  # a one-point grid: a value list, or a table of them
         for key, value in body.items():
             if isinstance(value, dict):
                 as_grid[key] = {k: [v] for k, v in value.items()}

@@ -101,7 +101,8 @@ def set_disabled_for(client, handle, disabled: bool) -> None:
 
 def resend_position(handle, name: str, position) -> None:
     """Send the scene node `name`'s `position` [m] to every page, even if it holds it."""
-    message = SetPositionMessage(name, tuple(float(x) for x in position))
+    x, y, z = (float(c) for c in position)
+    message = SetPositionMessage(name, (x, y, z))
     handle._impl.api._queue_scene_message(message)
 
 

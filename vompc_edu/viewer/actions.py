@@ -8,6 +8,7 @@ a late job (it is then kept queued). The exports are `ViewerApp`'s public method
 from __future__ import annotations
 
 import io
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -22,6 +23,15 @@ from vompc_edu.scenario import (
 from vompc_edu.viewer.jobs import short
 from vompc_edu.viewer.limits import MAX_COORDINATE_GUI, MAX_OBSTACLES_GUI, check_scenario
 
+if TYPE_CHECKING:
+    import threading
+    from types import SimpleNamespace
+
+    from vompc_edu.settings import MPCSettings
+    from vompc_edu.sim import Simulation
+    from vompc_edu.viewer.history import History
+    from vompc_edu.viewer.scene import ViewOptions
+
 __all__ = ["EXPORT_GIF_FRAMES", "Actions"]
 
 EXPORT_GIF_FRAMES = 80
@@ -30,6 +40,44 @@ EXPORT_GIF_FRAMES = 80
 
 class Actions:
     """The action handlers and the exports of `ViewerApp` (see the module docstring)."""
+
+    if TYPE_CHECKING:
+        # the state of `ViewerApp` this part reads and writes (set in `ViewerApp.__init__`
+        # and `ViewerApp._load`), and the methods of its other parts that it calls
+        gui: SimpleNamespace
+        sim: Simulation
+        scenario: Scenario
+        controller: str
+        history: History
+        options: ViewOptions
+        message: str
+        playing: bool
+        last_download: tuple[str, bytes] | None
+        _state_lock: threading.RLock
+        _obstacle_names: list[str]
+        _selected_obstacle: int
+        _serial: int
+        _view_k: int | None
+        _accum: float
+        _editor_dirty: bool
+        _needs_solve: bool
+
+        def _settings(self) -> MPCSettings: ...
+        def _changed(self) -> None: ...
+        def _show_message(self, text: str) -> None: ...
+        def _refuse(self, text: str, client=None) -> None: ...
+        def _refuse_watcher(self, client) -> None: ...
+        def _switch(
+            self, scenario: Scenario, controller: str, client, message: str = ""
+        ) -> None: ...
+        def _step_once(self) -> bool: ...
+        def _moved_in_time(self) -> None: ...
+        def fit_view(self, client=None) -> None:
+            """See `ViewerApp.fit_view`."""
+
+        def _write(self, handle, **props) -> None: ...
+        def _sync_gui_to_state(self) -> None: ...
+        def _sync_obstacle_options(self) -> None: ...
 
     def export_scenario_toml(self) -> str:
         """The scenario as edited, as TOML (see `edited_scenario`)."""

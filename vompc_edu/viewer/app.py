@@ -49,6 +49,7 @@ import numpy as np
 from vompc_edu.checks import InputError
 from vompc_edu.controllers import check_kind
 from vompc_edu.scenario import Scenario, load_scenario
+from vompc_edu.settings import MPCSettings
 from vompc_edu.sim import Simulation
 from vompc_edu.viewer import _viser_compat as compat
 from vompc_edu.viewer.actions import EXPORT_GIF_FRAMES, Actions
@@ -470,7 +471,7 @@ class ViewerApp(GuiState, FieldEdits, Actions):
         self._editor_dirty = True
 
     # ============================================================== library work
-    def _settings(self):
+    def _settings(self) -> MPCSettings:
         """The MPC settings in force: accepted in the GUI, being applied, or the simulation's."""
         if self._pending_settings is not None:
             return self._pending_settings
@@ -742,15 +743,17 @@ class ViewerApp(GuiState, FieldEdits, Actions):
         self._write(g.time, max=max(n_steps, 1))
         self._write(g.time, value=frame.step)
         state = f"playing ×{self.speed:g}" if self.playing else "paused"
-        if self.late:
-            state += f" · {self._job.label}… (late)"
+        job = self._job
+        late = job.label if job is not None and self._late else None  # as `self.late` says
+        if late is not None:
+            state += f" · {late}… (late)"
         self._write(g.status, content=status(frame, n_steps, state, self.options.scale))
         self._write(g.live, disabled=frame.live)
         self._write(g.legend_folder, visible=self.options.show_legend)
         content = readout(
             frame,
             self.history,
-            late=self._job.label if self.late else None,
+            late=late,
             time_limit=self._settings().time_limit,
             solve_time=self.last_solve_time,
             render_time=self.last_render_time,

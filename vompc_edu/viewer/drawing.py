@@ -26,6 +26,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from vompc_edu.geometry import TruncatedVO
 
@@ -56,7 +57,7 @@ def to_world(anchor, v, scale: float) -> np.ndarray:
     return np.asarray(anchor, dtype=float) + float(scale) * np.asarray(v, dtype=float)
 
 
-def segments_3d(points2: np.ndarray, z: float) -> np.ndarray:
+def segments_3d(points2: ArrayLike, z: float) -> np.ndarray:
     """Lift `(k, 2, 2)` segment end points to `(k, 2, 3)` at height `z` [m]."""
     p = np.asarray(points2, dtype=float)
     out = np.empty((*p.shape[:-1], 3))
@@ -65,7 +66,7 @@ def segments_3d(points2: np.ndarray, z: float) -> np.ndarray:
     return out
 
 
-def polyline_segments(points: np.ndarray, z: float = 0.0) -> np.ndarray:
+def polyline_segments(points: ArrayLike, z: float = 0.0) -> np.ndarray:
     """Segments `(k - 1, 2, 3)` joining consecutive points `(k, 2)` of a polyline."""
     p = np.asarray(points, dtype=float).reshape(-1, 2)
     if p.shape[0] < 2:

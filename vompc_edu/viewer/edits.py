@@ -8,6 +8,8 @@ computed for the state before it is dropped.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from vompc_edu.backends import UnknownSolverError, resolve_solver
@@ -19,11 +21,51 @@ from vompc_edu.viewer.gui import mpc_changes, solver_options
 from vompc_edu.viewer.jobs import short
 from vompc_edu.viewer.limits import number, vector
 
+if TYPE_CHECKING:
+    from types import SimpleNamespace
+
+    from vompc_edu.scenario import Scenario
+    from vompc_edu.settings import MPCSettings
+    from vompc_edu.sim import Simulation
+    from vompc_edu.viewer.scene import ViewOptions
+
 __all__ = ["FieldEdits"]
 
 
 class FieldEdits:
     """The field handlers of `ViewerApp` (see the module docstring)."""
+
+    if TYPE_CHECKING:
+        # the state of `ViewerApp` this part reads and writes (set in `ViewerApp.__init__`
+        # and `ViewerApp._load`), and the methods of its other parts that it calls
+        gui: SimpleNamespace
+        sim: Simulation
+        scenario: Scenario
+        controller: str
+        options: ViewOptions
+        speed: float
+        _obstacle_names: list[str]
+        _selected_obstacle: int
+        _serial: int
+        _editor_dirty: bool
+        _needs_solve: bool
+        _pending_settings: MPCSettings | None
+
+        def _settings(self) -> MPCSettings: ...
+        def _changed(self) -> None: ...
+        def _clear_refusal(self) -> None: ...
+        def _refuse(self, text: str, client=None) -> None: ...
+        def _switch(
+            self, scenario: Scenario, controller: str, client, message: str = ""
+        ) -> None: ...
+        def _write(self, handle, **props) -> None: ...
+        def _sync_mpc_gui(self) -> None: ...
+        def edited_scenario(self) -> Scenario:
+            """See `Actions.edited_scenario`."""
+
+        def _scrub(self, k: int | None) -> None: ...
+        def _read_only(self, client) -> bool: ...
+        def _load_named(self, name: str, client) -> None: ...
 
     def _apply_speed(self, _key, value: float, _client) -> None:
         self.speed = value
@@ -96,8 +138,8 @@ class FieldEdits:
         name = self._obstacle_names[j]
         try:
             # the viewer's own bounds first, then the scenario's checks of the whole obstacle
-            p = obs.positions[j] if position is None else vector("position", position)
-            v = obs.velocities[j] if velocity is None else vector("velocity", velocity)
+            p = obs.positions[j] if position is None else np.array(vector("position", position))
+            v = obs.velocities[j] if velocity is None else np.array(vector("velocity", velocity))
             r = obs.radii[j] if radius is None else number("radius", radius, positive=True)
             spec = ObstacleSpec(name=name, position=p, velocity=v, radius=r)
         except (ValueError, TypeError) as exc:  # InputError and ScenarioError included

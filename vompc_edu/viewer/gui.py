@@ -13,6 +13,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from types import SimpleNamespace
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -24,6 +25,13 @@ from vompc_edu.settings import BACKEND_NAMES, CostWeights
 from vompc_edu.viewer import limits
 from vompc_edu.viewer.legend import legend_html
 from vompc_edu.viewer.readouts import LivePlots
+
+if TYPE_CHECKING:
+    import threading
+
+    from vompc_edu.scenario import Scenario
+    from vompc_edu.settings import MPCSettings
+    from vompc_edu.viewer.scene import Frame, ViewOptions
 
 __all__ = [
     "ACTIONS",
@@ -328,6 +336,26 @@ class GuiState:
     the writing thread, is ignored (a thread-local flag), and the value is remembered as
     the one the app knows (`_known_values`).
     """
+
+    if TYPE_CHECKING:
+        # the state of `ViewerApp` this part reads and writes (set in `ViewerApp.__init__`
+        # and `ViewerApp._load`), and the methods of its other parts that it calls
+        gui: SimpleNamespace
+        scenario: Scenario
+        controller: str
+        options: ViewOptions
+        speed: float
+        frame: Frame | None
+        disabled_writes: int
+        _local: threading.local
+        _inbox_lock: threading.Lock
+        _known_values: dict[int, object]
+        _fields: dict[str, object]
+        _obstacle_names: list[str]
+        _selected_obstacle: int
+        _editor_dirty: bool
+
+        def _settings(self) -> MPCSettings: ...
 
     def _write(self, handle, **props) -> None:
         """Assign GUI properties without treating the change as a user edit."""

@@ -8,11 +8,15 @@ metrics of the same run.
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from vompc_edu.metrics import clearances
 from vompc_edu.palette import robot_rgb
+
+if TYPE_CHECKING:
+    import viser
 
 __all__ = ["PLOT_PERIOD", "PLOT_POINTS", "LivePlots", "frame_clearances", "readout", "status"]
 
@@ -98,7 +102,7 @@ class LivePlots:
     def __init__(self, gui) -> None:
         self._gui = gui
         self.folder = gui.add_folder("Live plots", expand_by_default=False)
-        self.handles: dict[str, object] = {}
+        self.handles: dict[str, viser.GuiUplotHandle] = {}
         self._names: tuple[str, ...] | None = None
         self.dirty = True
         """Whether the plots lag behind the drawn frame."""

@@ -31,10 +31,11 @@ import math
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from vompc_edu.palette import OBSTACLE_RGB, ROBOT_RGB, ROLE_RGB, obstacle_rgb, robot_rgb
+from vompc_edu.palette import OBSTACLE_RGB, RGB, ROBOT_RGB, ROLE_RGB, obstacle_rgb, robot_rgb
 from vompc_edu.viewer import _viser_compat as compat
 from vompc_edu.viewer.drawing import (
     VO_ARC_POINTS,
@@ -51,6 +52,9 @@ from vompc_edu.viewer.drawing import (
     vo_polygon,
 )
 from vompc_edu.viewer.vspace import VelocityPanel
+
+if TYPE_CHECKING:
+    from viser import SceneNodeHandle
 
 __all__ = ["COLORS", "Frame", "NodeRegistry", "ViewOptions", "ViewerScene"]
 
@@ -89,9 +93,10 @@ obstacle_color = obstacle_rgb
 """Colour of obstacle `j` (cycled); its VO cone has the same colour."""
 
 
-def _darker(color, amount: float) -> tuple[int, int, int]:
+def _darker(color: RGB, amount: float) -> RGB:
     """`color` scaled towards black by `amount` in [0, 1]."""
-    return tuple(round(c * (1.0 - amount)) for c in color)  # type: ignore[return-value]
+    r, g, b = color
+    return round(r * (1.0 - amount)), round(g * (1.0 - amount)), round(b * (1.0 - amount))
 
 
 @functools.lru_cache(maxsize=1024)
@@ -131,7 +136,7 @@ class NodeRegistry:
 
     def __init__(self, scene) -> None:
         self.scene = scene
-        self.nodes: dict[str, object] = {}
+        self.nodes: dict[str, SceneNodeHandle] = {}
         self._sent: dict[str, dict[str, object]] = {}
         self.updates = 0
         """Property assignments sent so far (for the benchmark and tests)."""
@@ -142,7 +147,7 @@ class NodeRegistry:
     def __contains__(self, name: str) -> bool:
         return name in self.nodes
 
-    def get(self, name: str, factory: Callable[[str], object]):
+    def get(self, name: str, factory: Callable[[str], SceneNodeHandle]):
         """The node `name`, created by `factory(name)` the first time it is asked for."""
         handle = self.nodes.get(name)
         if handle is None:
@@ -294,7 +299,7 @@ class ViewerScene:
     def _frame(self, name: str):
         return self.scene.add_frame(name, show_axes=False)
 
-    def _lines(self, color, thickness: float = 2.0) -> Callable[[str], object]:
+    def _lines(self, color, thickness: float = 2.0) -> Callable[[str], SceneNodeHandle]:
         def make(name: str):
             return self.scene.add_line_segments(
                 name,
@@ -307,7 +312,9 @@ class ViewerScene:
 
         return make
 
-    def _mesh(self, vertices, faces, color, opacity: float | None) -> Callable[[str], object]:
+    def _mesh(
+        self, vertices, faces, color, opacity: float | None
+    ) -> Callable[[str], SceneNodeHandle]:
         def make(name: str):
             return self.scene.add_mesh_simple(
                 name,
@@ -324,7 +331,7 @@ class ViewerScene:
 
         return make
 
-    def _arrow(self, color, shaft: float = 0.02) -> Callable[[str], object]:
+    def _arrow(self, color, shaft: float = 0.02) -> Callable[[str], SceneNodeHandle]:
         def make(name: str):
             return self.scene.add_arrows(
                 name,
@@ -338,7 +345,17 @@ class ViewerScene:
 
         return make
 
-    def _points(self, color, size: float) -> Callable[[str], object]:
+    def _sphere(self, color, radius: float) -> Callable[[str], SceneNodeHandle]:
+        """A sphere of `radius` [m] resting on the ground (z = 0) at its node's origin."""
+
+        def make(name: str):
+            return self.scene.add_icosphere(
+                name, radius=radius, color=color, subdivisions=2, position=(0.0, 0.0, radius)
+            )
+
+        return make
+
+    def _points(self, color, size: float) -> Callable[[str], SceneNodeHandle]:
         def make(name: str):
             return self.scene.add_point_cloud(
                 name,
@@ -351,7 +368,7 @@ class ViewerScene:
 
         return make
 
-    def _label(self, text: str) -> Callable[[str], object]:
+    def _label(self, text: str) -> Callable[[str], SceneNodeHandle]:
         def make(name: str):
             return self.scene.add_label(
                 name,
@@ -365,7 +382,7 @@ class ViewerScene:
 
         return make
 
-    def _gizmo(self, j: int) -> Callable[[str], object]:
+    def _gizmo(self, j: int) -> Callable[[str], SceneNodeHandle]:
         def make(name: str):
             handle = self.scene.add_transform_controls(
                 name,
@@ -531,13 +548,7 @@ class ViewerScene:
             color = robot_color(i)
             nodes.get(base, self._frame)
             nodes.set(base, position=np.array([*frame.positions[i], 0.0]), visible=True)
-            body = nodes.get(
-                f"{base}/body",
-                lambda name, c=color, rr=r: self.scene.add_icosphere(
-                    name, radius=rr, color=c, subdivisions=2, position=(0.0, 0.0, rr)
-                ),
-            )
-            del body
+            nodes.get(f"{base}/body", self._sphere(color, r))
             nodes.set(f"{base}/body", radius=r, position=np.array([0.0, 0.0, r]), visible=True)
             nodes.get(f"{base}/heading", self._lines((20, 20, 20), 2.5))
             nodes.set(
@@ -674,7 +685,7 @@ class ViewerScene:
         self._hide_indexed("/trails/obstacles/", frame.n_obstacles)
 
     # ------------------------------------------------------------- VO overlays
-    def _source_color(self, source: tuple[str, int]):
+    def _source_color(self, source: tuple[str, int]) -> RGB:
         kind, idx = source
         return obstacle_color(idx) if kind == "obstacle" else robot_color(idx)
 

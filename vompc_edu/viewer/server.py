@@ -13,6 +13,7 @@ import logging
 import sys
 import time
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from vompc_edu.controllers import check_kind
 from vompc_edu.scenario import Scenario, load_scenario
@@ -21,6 +22,9 @@ from vompc_edu.viewer.jobs import first_step
 from vompc_edu.viewer.loop import ViewerLoop
 from vompc_edu.viewer.options import DEFAULT_MAX_SANDBOXES
 from vompc_edu.viewer.sessions import SessionHub, check_mode
+
+if TYPE_CHECKING:
+    import viser
 
 __all__ = [
     "LOCAL_HOSTS",
@@ -62,7 +66,7 @@ class HandshakeOneLine(logging.Filter):
         if record.msg != "opening handshake failed" or not record.exc_info:
             return True
         exc = record.exc_info[1]
-        reasons = []
+        reasons: list[str] = []
         while exc is not None and len(reasons) < 2:
             text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
             if text not in reasons:
@@ -87,7 +91,9 @@ def _quiet_handshake_errors() -> None:
         logger.addFilter(HandshakeOneLine())
 
 
-def make_server(host: str = "127.0.0.1", port: int = 8080, *, verbose: bool = False):
+def make_server(
+    host: str = "127.0.0.1", port: int = 8080, *, verbose: bool = False
+) -> viser.ViserServer:
     """A `viser.ViserServer` on `host:port` (port 0 picks a free one), share links disabled.
 
     The share button is hidden, and a share request sent by a browser anyway is answered
@@ -117,7 +123,7 @@ def make_server(host: str = "127.0.0.1", port: int = 8080, *, verbose: bool = Fa
 class RunningViewer:
     """A served viewer (`start_viewer`): its server, its sessions and their loop thread."""
 
-    server: object
+    server: viser.ViserServer
     hub: SessionHub
     loop: ViewerLoop
     url: str

@@ -172,9 +172,13 @@ class SessionHub:
         """Tick every session once (and lock again what a tick enabled for every page)."""
         for app in self.apps:
             app.tick()
-        app = self.app
-        if self.mode == "present" and app is not None and app.disabled_writes != self._relocked:
-            self._relocked = app.disabled_writes
+        shared = self.app
+        if (
+            self.mode == "present"
+            and shared is not None
+            and shared.disabled_writes != self._relocked
+        ):
+            self._relocked = shared.disabled_writes
             for cid, client in list(self.server.get_clients().items()):
                 if cid not in self.presenters:
                     self._lock_controls(client, True)

@@ -298,7 +298,8 @@ class VelocityPanel:
         normal, offset = ov.normals[0, m], float(ov.offsets[0, m])
         # a row n.v <= c with c > v_max allows the whole speed disc: idle, not drawn by default
         binds = options.show_unreachable or offset <= vmax or hot
-        seg = clip_segment_to_box(*halfplane_segment(normal, offset, np.zeros(2), 3.0 * E), lo, hi)
+        end_a, end_b = halfplane_segment(normal, offset, np.zeros(2), 3.0 * E)
+        seg = clip_segment_to_box(end_a, end_b, lo, hi)
         seg = seg if binds else None
         if seg is None:
             for part in ("line", "shade"):
@@ -330,13 +331,12 @@ class VelocityPanel:
         for s in range(1, ov.steps.size):
             if not (options.show_unreachable or ov.offsets[s, m] <= vmax or active[s, m]):
                 continue
-            part = clip_segment_to_box(
-                *halfplane_segment(ov.normals[s, m], float(ov.offsets[s, m]), np.zeros(2), 3.0 * E),
-                lo,
-                hi,
+            end_a, end_b = halfplane_segment(
+                ov.normals[s, m], float(ov.offsets[s, m]), np.zeros(2), 3.0 * E
             )
-            if part is not None:
-                later.append(w(part))
+            clipped = clip_segment_to_box(end_a, end_b, lo, hi)
+            if clipped is not None:
+                later.append(w(clipped))
         if options.show_later and later:
             nodes.set(f"{oca}/later", points=segments_3d(np.array(later), Z), visible=True)
         else:

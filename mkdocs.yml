@@ -102,6 +102,7 @@ nav:
   - API reference:
       - api/index.md
       - vompc_edu.checks: api/checks.md
+      - vompc_edu.halfplane: api/halfplane.md
       - vompc_edu.geometry: api/geometry.md
       - vompc_edu.rows: api/rows.md
       - vompc_edu.models: api/models.md

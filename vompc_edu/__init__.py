@@ -56,7 +56,7 @@ _PUBLIC: dict[str, str] = {
     "make_leader": "vompc_edu.formation",
     # velocity-obstacle geometry
     "TruncatedVO": "vompc_edu.geometry",
-    "HalfPlane": "vompc_edu.geometry",
+    "HalfPlane": "vompc_edu.halfplane",
     "oca_rows": "vompc_edu.geometry",
     "oca_halfplane": "vompc_edu.geometry",
     # solvers
@@ -116,7 +116,8 @@ if TYPE_CHECKING:
     from vompc_edu.checks import InputError
     from vompc_edu.controllers import CONTROLLERS, make_controller
     from vompc_edu.formation import Formation, make_leader
-    from vompc_edu.geometry import HalfPlane, TruncatedVO, oca_halfplane, oca_rows
+    from vompc_edu.geometry import TruncatedVO, oca_halfplane, oca_rows
+    from vompc_edu.halfplane import HalfPlane
     from vompc_edu.metrics import Metrics, closed_loop_cost, compute_metrics
     from vompc_edu.models import ASRModel, DoubleIntegrator, RobotModel, make_model
     from vompc_edu.mpc import VOMPCController

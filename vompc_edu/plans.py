@@ -17,7 +17,7 @@ import numpy as np
 
 from vompc_edu import checks
 from vompc_edu.checks import InputError
-from vompc_edu.geometry import HalfPlane
+from vompc_edu.halfplane import HalfPlane
 from vompc_edu.models import RobotModel
 from vompc_edu.settings import MPCSettings
 

@@ -32,6 +32,7 @@ viewer: $(VENV)/.viewer-installed
 test: $(VENV)/.test-installed
 	bash scripts/ensure-chromium.sh
 	$(VENV)/bin/ruff check .
+	$(VENV)/bin/mypy
 	$(PY) -m pytest $(PYTEST_ARGS)
 	NO_MKDOCS_2_WARNING=1 $(VENV)/bin/mkdocs build --strict --quiet
 

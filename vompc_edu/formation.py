@@ -85,13 +85,9 @@ def _readonly(array: np.ndarray) -> np.ndarray:
 
 
 def _times(t: Any) -> np.ndarray:
-    try:
-        times = np.asarray(t, dtype=float)
-    except (TypeError, ValueError):
-        raise InputError("t", f"must be a number or an array of numbers, got {t!r}") from None
-    if not np.all(np.isfinite(times)):
-        raise InputError("t", "must be finite")
-    return times
+    if isinstance(t, bool | np.bool_):
+        raise InputError("t", f"must be a number or an array of numbers, got {checks.describe(t)}")
+    return checks.array(t, "t", (None,) * np.ndim(t), None)
 
 
 def _fmt(x: float) -> str:
@@ -242,11 +238,8 @@ class Formation(ValueEqual):
 
     def slot_positions(self, leader_position: Any) -> np.ndarray:
         """Slot positions $p_r + d_i$ [m]: ``(..., 2)`` leader positions to ``(..., n, 2)``."""
-        p = np.asarray(leader_position, dtype=float)
-        if p.ndim == 0 or p.shape[-1] != 2:
-            raise InputError("leader_position", f"must have shape (..., 2), got {p.shape}")
-        if not np.all(np.isfinite(p)):
-            raise InputError("leader_position", "must be finite")
+        ndim = max(np.ndim(leader_position), 1)
+        p = checks.array(leader_position, "leader_position", (None,) * (ndim - 1) + (2,), None)
         return p[..., None, :] + self.offsets
 
 

@@ -23,6 +23,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike
 
+from vompc_edu import checks
+
 __all__ = [
     "ENCOUNTER_MARGIN",
     "Metrics",
@@ -552,14 +554,7 @@ def compute_metrics(log, encounter_margin: float = ENCOUNTER_MARGIN) -> Metrics:
         When `log` is not a log, holds no state, or its records disagree in shape, or
         `encounter_margin` is not a non-negative finite number.
     """
-    if (
-        isinstance(encounter_margin, bool)
-        or not isinstance(encounter_margin, int | float | np.number)
-        or not (math.isfinite(encounter_margin) and encounter_margin >= 0)
-    ):
-        raise ValueError(
-            f"encounter_margin must be a non-negative finite distance [m], got {encounter_margin!r}"
-        )
+    encounter_margin = checks.number(encounter_margin, "encounter_margin", "distance")
     a, meta = _check_log(log)
     states = a["states"]
     n = states.shape[1]

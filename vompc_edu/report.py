@@ -24,6 +24,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
+from vompc_edu import checks
+
 __all__ = [
     "CONTROLLER_LABELS",
     "Report",
@@ -58,13 +60,9 @@ def wilson_interval(successes: int, n: int, z: float = _Z95) -> tuple[float, flo
 
     `n = 0` gives `(nan, nan)`: there is no information.
     """
-    if isinstance(successes, bool) or isinstance(n, bool):
-        raise ValueError("successes and n must be integers")
-    k, n = int(successes), int(n)
-    if n < 0 or not 0 <= k <= max(n, 0):
-        raise ValueError(f"need 0 <= successes <= n, got successes={k}, n={n}")
-    if not (math.isfinite(z) and z > 0):
-        raise ValueError(f"z must be positive, got {z!r}")
+    n = checks.integer(n, "n", minimum=0)
+    k = checks.integer(successes, "successes", checks.Bound(0, n))
+    z = checks.number(z, "z", positive=True)
     if n == 0:
         return (math.nan, math.nan)
     p = k / n
@@ -152,8 +150,7 @@ def speed_bins(fractions: ArrayLike, n_bins: int) -> np.ndarray:
     The range is widened to multiples of 0.05, so a study drawn from [0.2, 0.8] gets edges
     at round numbers.
     """
-    if isinstance(n_bins, bool) or int(n_bins) < 1:
-        raise ValueError(f"n_bins must be a positive integer, got {n_bins!r}")
+    n_bins = checks.integer(n_bins, "n_bins", minimum=1)
     f = np.asarray(fractions, dtype=float)
     f = f[np.isfinite(f)]
     if f.size == 0:

@@ -193,3 +193,96 @@ def test_condensed_check_matches_the_dense_objective_and_residuals(per_row):
         assert h_scale == pytest.approx(float(np.max(np.abs(qp.h))), rel=TOL)
     z[0] = np.nan
     assert not asm.check(qp, z)[3]
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_rows_left_for_later_match_the_numpy_rows(seed):
+    """`assemble(rows=False)`: residuals from the predicted states, some rows, then all."""
+    st, stage = _random_structure_and_stage(np.random.default_rng(70 + seed))
+    slow = CondensedAssembler(st).assemble_numpy(stage)
+    nU = st.n_inputs
+    asm = CondensedAssembler(st)
+    lazy = asm.assemble(stage, rows=False)
+    assert asm.rows_pending
+    assert lazy.is_finite()
+    _close(lazy.P, slow.P, "P")
+    _close(lazy.q, slow.q, "q")
+    rng = np.random.default_rng(seed)
+    G_u = slow.G[:, :nU]
+    for scale in (0.0, 1.0, 5.0):
+        U = scale * rng.normal(size=nU)
+        out = np.empty(slow.h.size)
+        asm.row_residuals(U, out)
+        _close(out, G_u @ U - slow.h, "residuals")
+    idx = np.sort(rng.choice(slow.h.size, size=slow.h.size // 2, replace=False))
+    A_out, b_out = np.full((idx.size, nU), 7.0), np.empty(idx.size)
+    asm.rows_of(idx, A_out, b_out)
+    _close(A_out, G_u[idx], "rows_of")
+    _close(b_out, slow.h[idx], "rows_of h")
+    asm.fill_rows()
+    assert not asm.rows_pending
+    _same_qp(lazy.copy(), slow)
+    _close(asm.soft[2], G_u, "soft rows")
+
+
+def _full_soft_solve(st, asm):
+    """DAQP on every soft row at once, cold: the oracle of the working-set solve."""
+    import daqp
+
+    asm.fill_rows()
+    H, f, A, bu, bl = asm.soft
+    nU = st.n_inputs
+    sense = np.zeros(bu.size, dtype=np.int32)
+    sense[nU:] = 8
+    model = daqp.Model()
+    model.setup(H, f, A, bu, bl, sense)
+    rho = np.zeros(bu.size)
+    rho[nU:] = 1.0 / st.weights.slack_quadratic
+    w = np.zeros(bu.size)
+    w[nU:] = st.weights.slack
+    model.soft_weights(rho_l=rho, rho_u=rho, w_l=w, w_u=w)
+    x, _, flag, _ = model.solve()
+    assert flag in (1, 2)
+    return x, np.maximum(A @ x - bu[nU:], 0.0)
+
+
+@pytest.mark.parametrize("margin", [np.inf, 0.5, -np.inf])
+def test_daqp_working_set_solve_is_the_full_soft_solve(recorded, margin):
+    """Every row from the start, the default screening, and none at first (rows join
+    only when violated): the same optimum as DAQP given every row."""
+    from vompc_edu.backends import make_solver
+
+    rounds = []
+    for c, x0, t, obstacles, team, _ in recorded:
+        stage = c.build_stage(x0, t, obstacles, team)
+        unit = make_solver("direct", "daqp", c.structure)
+        unit.screen_margin = margin
+        for _ in range(2):  # cold, then warm-started from the first solve
+            sol = unit.solve(stage)
+            assert sol.found
+            rounds.append(unit.last_rounds)
+            x, s = _full_soft_solve(c.structure, unit.assembler)
+            np.testing.assert_allclose(sol.U.reshape(-1), x, atol=1e-9)
+            np.testing.assert_allclose(sol.s, s, atol=1e-9)
+            assert sol.objective == pytest.approx(
+                unit.last_qp.objective(np.concatenate([x, s])), rel=1e-9, abs=1e-9
+            )
+    if margin == -np.inf:  # the empty first working set: some rows had to join
+        assert max(rounds) > 1
+    if margin == np.inf:
+        assert max(rounds) == 1
+
+
+def test_store_sense_matches_the_numpy_warm_start():
+    from vompc_edu.backends import _daqp_sense, _store_sense
+
+    rng = np.random.default_rng(5)
+    nU, m = 6, 11
+    idx = np.sort(rng.choice(m, size=7, replace=False))
+    lam = rng.choice([-1.0, 0.0, 2.0], size=nU + idx.size)
+    got = np.full(nU + m, 5, dtype=np.int32)
+    _store_sense(got, idx, lam, nU)
+    full = np.zeros(nU + m)
+    full[:nU] = lam[:nU]
+    full[nU + idx] = lam[nU:]
+    np.testing.assert_array_equal(got, _daqp_sense(full, np.zeros(nU + m, dtype=np.int32)))

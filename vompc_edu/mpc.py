@@ -382,7 +382,7 @@ class VOMPCController:
             if first < s.horizon:
                 self._separation_rows(G, h, first, used, Xg, x_next, obstacles, team)
         self._vo_time = time.perf_counter() - t_vo
-        stage = StageData(x0, A, B, c, C, e, reference, targets, G, h)
+        stage = StageData(x0, A, B, c, C, e, reference, targets, G, h, Ug)
         return stage, rows
 
     def separation_discs(

@@ -178,6 +178,9 @@ class StageData:
     """`(N, M, nx)` OCA rows on `x_{k+1}` (eq. 13 linearised); inert slots are zero rows."""
     h: np.ndarray
     """`(N, M)`; inert slots hold 1."""
+    guess_inputs: np.ndarray | None = None
+    """`(N, nu)` the inputs the stage was linearised at, if known: where a working-set
+    solver (`DaqpDirect`) looks for the rows near binding; never part of the QP."""
 
     def check_finite(self) -> None:
         """Raise ValueError naming the first array with a NaN or inf."""
@@ -187,7 +190,9 @@ class StageData:
 
     def copy(self) -> StageData:
         """Deep copy (the controller reuses its buffers)."""
-        return StageData(**{k: np.array(v, copy=True) for k, v in self.__dict__.items()})
+        return StageData(
+            **{k: None if v is None else np.array(v, copy=True) for k, v in self.__dict__.items()}
+        )
 
 
 class _TrackingTargets:
@@ -600,6 +605,7 @@ def _condensed_kernel(
     H_soft,
     A_soft,
     b_soft,
+    with_rows,
 ):
     r"""`CondensedAssembler.assemble` in one pass: the same matrices as its numpy form.
 
@@ -610,8 +616,9 @@ def _condensed_kernel(
     $S_k = Q_k + A_{k+1}^T S_{k+1} A_{k+1}$ and $s_k = Q_k F_k + g_k + A_{k+1}^T s_{k+1}$,
     so that the Hessian blocks are $H_{ij} = 2\, \Gamma_{j,i}^T S_j B_j$ ($i \le j$) and
     the gradient blocks $q_i = 2 B_i^T s_i$: $O(N^2 n_x n_u^2)$ instead of the
-    $O(N^3 n_u^2)$ of forming $\Gamma^T Q \Gamma$. Returns the cost's constant and whether
-    every entry written is finite.
+    $O(N^3 n_u^2)$ of forming $\Gamma^T Q \Gamma$. Without `with_rows` the OCA rows on the
+    inputs are not formed (`_rows_kernel` forms them when asked). Returns the cost's
+    constant and whether every entry written is finite.
     """
     N, nx, nu = B.shape[0], B.shape[1], B.shape[2]
     nU = N * nu
@@ -636,16 +643,6 @@ def _condensed_kernel(
         for i in range(nx):
             for j in range(nu):
                 T[k, i, L - nu + j] = B[k, i, j]
-        for m in range(M):
-            rr = k * M + m
-            for col in range(L):
-                acc = 0.0
-                for j in range(nx):
-                    acc += G[k, m, j] * T[k, j, col]
-                if col == 0:
-                    h_rows[rr] = h[k, m] - acc
-                else:
-                    G_rows[rr, col - 1] = acc
     # backward: cost-to-go S_k, s_k; Hessian column blocks j and gradient blocks
     const = 0.0
     Q = np.empty((nx, nx))
@@ -728,26 +725,108 @@ def _condensed_kernel(
     for a in range(nU):
         P[a, a] += input_diag
     # DAQP's soft-row form: the input block of P, the input columns of the rows, their h
-    nUb = b_soft.shape[0] - G_rows.shape[0]
     if H_soft.shape[0] == nU:
         for a in range(nU):
             for b in range(nU):
                 H_soft[a, b] = P[a, b]
-        for r in range(G_rows.shape[0]):
-            b_soft[nUb + r] = h_rows[r]
-            for col in range(nU):
-                A_soft[r, col] = G_rows[r, col]
     # one finiteness test of everything written: a NaN or inf makes the sum non-finite
     total = const
     for a in range(nU):
         total += q[a]
         for b in range(nU):
             total += P[a, b]
-    for r in range(G_rows.shape[0]):
-        total += h_rows[r]
-        for col in range(nU):
-            total += G_rows[r, col]
-    return const, math.isfinite(total)
+    if with_rows:
+        finite = _rows_kernel(T, G, h, nu, G_rows, h_rows, A_soft, b_soft)
+    else:  # the rows' numbers enter through G and h, tested when they are read
+        for k in range(N):
+            for m in range(M):
+                total += h[k, m]
+                for j in range(nx):
+                    total += G[k, m, j]
+        finite = True
+    return const, finite and math.isfinite(total)
+
+
+@njit(cache=True, error_model="numpy")
+def _rows_kernel(T, G, h, nu, G_rows, h_rows, A_soft, b_soft):
+    """The OCA rows on the inputs, `G_rows[kM+m] = G_km Gamma_k`, `h_rows = h_km - G_km F_k`.
+
+    Also into DAQP's soft-row buffers when they are sized (`A_soft`, the tail of `b_soft`).
+    Returns whether every row is finite.
+    """
+    N, M, nx = G.shape[0], G.shape[1], G.shape[2]
+    nU = N * nu
+    soft = A_soft.shape[0] == N * M
+    nUb = b_soft.shape[0] - N * M
+    total = 0.0
+    for k in range(N):
+        L = 1 + nu * (k + 1)
+        for m in range(M):
+            rr = k * M + m
+            acc = 0.0
+            for j in range(nx):
+                acc += G[k, m, j] * T[k, j, 0]
+            h_rows[rr] = h[k, m] - acc
+            total += h_rows[rr]
+            for col in range(1, L):
+                acc = 0.0
+                for j in range(nx):
+                    acc += G[k, m, j] * T[k, j, col]
+                G_rows[rr, col - 1] = acc
+                total += acc
+            for col in range(L - 1, nU):
+                G_rows[rr, col] = 0.0
+            if soft:
+                b_soft[nUb + rr] = h_rows[rr]
+                for col in range(nU):
+                    A_soft[rr, col] = G_rows[rr, col]
+    return math.isfinite(total)
+
+
+@njit(cache=True, error_model="numpy")
+def _row_residuals(T, G, h, U, X, out):
+    """`out[kM+m] = G_km x_{k+1} - h_km` with `x_{k+1} = T_k [1; U]` (into `X (N, nx)`).
+
+    Every row's residual at `U` in `O(N n_x (N n_u + M))`, without forming the rows on
+    the inputs.
+    """
+    N, M, nx = G.shape[0], G.shape[1], G.shape[2]
+    nu = U.shape[0] // N
+    for k in range(N):
+        L = nu * (k + 1)
+        for i in range(nx):
+            acc = T[k, i, 0]
+            for col in range(L):
+                acc += T[k, i, 1 + col] * U[col]
+            X[k, i] = acc
+        for m in range(M):
+            acc = -h[k, m]
+            for j in range(nx):
+                acc += G[k, m, j] * X[k, j]
+            out[k * M + m] = acc
+
+
+@njit(cache=True, error_model="numpy")
+def _rows_of(T, G, h, idx, A_out, b_out):
+    """Rows `idx` (of `kM + m`) on the inputs into `A_out[j]`, `b_out[j]` (`_rows_kernel`)."""
+    M, nx = G.shape[1], G.shape[2]
+    nU = A_out.shape[1]
+    nu = nU // G.shape[0]
+    for jj in range(idx.shape[0]):
+        rr = idx[jj]
+        k, m = rr // M, rr % M
+        L = 1 + nu * (k + 1)
+        acc = 0.0
+        for j in range(nx):
+            acc += G[k, m, j] * T[k, j, 0]
+        b_out[jj] = h[k, m] - acc
+        for col in range(1, L):
+            acc = 0.0
+            for j in range(nx):
+                acc += G[k, m, j] * T[k, j, col]
+            A_out[jj, col - 1] = acc
+        for col in range(L - 1, nU):
+            A_out[jj, col] = 0.0
 
 
 @njit(cache=True, error_model="numpy")
@@ -846,6 +925,10 @@ class CondensedAssembler:
         """`(nx,)` weight of every state's regularisation (0 where none)."""
         self._S = np.zeros((nx, nx))
         self._s = np.zeros(nx)
+        self._pending: tuple[np.ndarray, np.ndarray] | None = None
+        self._stage_G = np.zeros((N, M, nx))
+        self._stage_h = np.zeros((N, M))
+        self._X_res = np.zeros((N, nx))
         self.lb = np.concatenate([np.tile(-st.input_bound, N), np.zeros(nS)])
         self.ub = np.concatenate([np.tile(st.input_bound, N), np.full(nS, np.inf)])
 
@@ -864,11 +947,20 @@ class CondensedAssembler:
             T[k] += E[k]
         return T
 
-    def assemble(self, stage: StageData) -> QuadraticProgram:
+    def assemble(self, stage: StageData, rows: bool = True) -> QuadraticProgram:
         """Propagate, then form the dense Hessian, gradient and OCA rows (one compiled call).
 
-        The matrices are the assembler's buffers, rewritten by the next call.
+        The matrices are the assembler's buffers, rewritten by the next call. With
+        `rows=False` the OCA rows on the inputs are left for later: `rows_of` forms some,
+        `row_residuals` evaluates all of them at a point from the predicted states, and
+        `fill_rows` (or reading `G`, `h` of the returned QP) forms every one.
         """
+        if rows:
+            self._pending = None
+        else:  # kept: the stage's arrays are the controller's buffers, rewritten later
+            np.copyto(self._stage_G, stage.G)
+            np.copyto(self._stage_h, stage.h)
+            self._pending = (self._stage_G, self._stage_h)
         W, t, const = self._targets(stage)
         gram00, finite = _condensed_kernel(
             stage.x0,
@@ -894,6 +986,7 @@ class CondensedAssembler:
             self._H_soft,
             self._A_soft,
             self._bu_soft,
+            rows,
         )
         return QuadraticProgram(
             self._P,
@@ -909,6 +1002,34 @@ class CondensedAssembler:
             self.layout,
             finite=finite,
         )
+
+    @property
+    def rows_pending(self) -> bool:
+        """Whether the last `assemble` left its OCA rows unformed (`rows=False`)."""
+        return self._pending is not None
+
+    def fill_rows(self) -> None:
+        """Form the rows the last `assemble(rows=False)` left, into `G`, `h` and `soft`."""
+        if self._pending is None:
+            return
+        G, h = self._pending
+        _rows_kernel(
+            self._T, G, h, self.structure.nu, self._G, self._h, self._A_soft, self._bu_soft
+        )
+        self._pending = None
+
+    def row_residuals(self, U: np.ndarray, out: np.ndarray) -> None:
+        """`out[r] = G_r U - h_r` of every OCA row of the last `assemble` at inputs `U`."""
+        if self._pending is None:
+            np.subtract(self._A_soft @ U, self._h, out=out)
+            return
+        G, h = self._pending
+        _row_residuals(self._T, G, h, U, self._X_res, out)
+
+    def rows_of(self, idx: np.ndarray, A_out: np.ndarray, b_out: np.ndarray) -> None:
+        """Rows `idx` of the last `assemble(rows=False)` on the inputs: `A_out[j] U <= b_out[j]`."""
+        G, h = self._pending
+        _rows_of(self._T, G, h, idx, A_out, b_out)
 
     def assemble_numpy(self, stage: StageData) -> QuadraticProgram:
         """`assemble` in numpy: propagate, then form the dense Hessian, gradient and OCA rows.
@@ -951,11 +1072,14 @@ class CondensedAssembler:
         """
         nU = self.structure.n_inputs
         w = self.structure.weights
+        # rows left unformed: the caller's slack is each row's residual, so only the
+        # objective and the bounds are left to test
+        pending = self._pending is not None
         value, worst, scale, finite = _condensed_check(
             self._H_soft,
             self._q,
-            self._A_soft,
-            self._h,
+            self._A_soft[:0] if pending else self._A_soft,
+            self._h[:0] if pending else self._h,
             self._slack_col,
             nU,
             w.slack,

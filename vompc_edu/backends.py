@@ -259,11 +259,15 @@ _DAQP_SOFT = 8
 """DAQP's `sense` bit of a soft constraint."""
 
 
-SCREEN_MARGIN = 0.15
+SCREEN_MARGIN = 0.3
 """A soft row joins DAQP's first working set when its residual `G_r U - h_r` at the
 stage's linearisation inputs (else the last solution) is above `-SCREEN_MARGIN` [m/s]
 (or it was active last time); only the cost of the solve
 depends on it, never the answer (`DaqpDirect`)."""
+
+GUESS_ACTIVE = 1e-6
+"""A row starts active in DAQP's warm start when its residual at the guess is above
+`-GUESS_ACTIVE` [m/s]."""
 
 WORKING_CHUNK = 8
 """DAQP models are kept for working sets in multiples of this many rows (the rest padding)."""
@@ -292,6 +296,23 @@ def _fill_working(bupper, blower, sense_all, idx, Aw, bu, bl, sense) -> None:
             bu[nU + j] = 1e30
             bl[nU + j] = -1e30
             sense[nU + j] = _DAQP_SOFT
+
+
+@njit(cache=True)
+def _bounds_sense(U, bupper, blower, sense_all) -> None:
+    """Warm start of the input bounds from inputs `U`.
+
+    Active (1) where `U` is at its upper bound, active at the lower (3) where at its
+    lower, inactive elsewhere.
+    """
+    for i in range(U.shape[0]):
+        tol = 1e-9 * (1.0 + abs(bupper[i]))
+        if U[i] >= bupper[i] - tol:
+            sense_all[i] = 1
+        elif U[i] <= blower[i] + tol:
+            sense_all[i] = 3
+        else:
+            sense_all[i] = 0
 
 
 @njit(cache=True)
@@ -453,10 +474,16 @@ class DaqpDirect(QPSolver):
         x_ref = self._reference
         if x_ref is None or x_ref.size != nU:
             x_ref = self._x if self._x is not None else np.zeros(nU)
+        else:  # inputs the guess holds at a bound start active there (DAQP adds them one by one)
+            _bounds_sense(x_ref, bupper, blower, self._sense)
         res = np.empty(m)
         residuals(x_ref, res)
+        if self._reference is not None and self._reference.size == nU:
+            # rows binding at the guess start active (the guess is the plan the solution is near)
+            self._sense[nU:] = np.where(res > -GUESS_ACTIVE, 1, 0)
         working = (res > -self.screen_margin) | ((self._sense[nU:] & 1) != 0)
         rounds = total_iterations = 0
+        cold = False
         while True:
             rounds += 1
             idx = np.flatnonzero(working)
@@ -480,6 +507,11 @@ class DaqpDirect(QPSolver):
             x, _fval, exitflag, info = model.solve()
             iterations = info.get("iterations") if isinstance(info, dict) else None
             total_iterations += iterations or 0
+            if exitflag not in (1, 2) and not cold and self._sense.any():
+                # a warm start DAQP rejects (e.g. an overdetermined initial set): once cold
+                self._sense[:] = 0
+                cold = True
+                continue
             if exitflag not in (1, 2):
                 self._sense[:] = 0
                 self._x = None
@@ -488,10 +520,12 @@ class DaqpDirect(QPSolver):
             residuals(x, res)
             # the working set's optimum is the QP's when no row outside it is violated
             joined = (res > 0.0) & ~working
+            lam = info.get("lam") if isinstance(info, dict) else None
             if not joined.any():
                 break
             working |= joined
-        lam = info.get("lam") if isinstance(info, dict) else None
+            if lam is not None:  # the next round starts from this round's active set
+                _store_sense(self._sense, idx, np.asarray(lam, dtype=float), nU)
         if lam is None:
             self._sense[:] = 0
         else:

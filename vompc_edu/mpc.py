@@ -20,9 +20,9 @@ changes by less than `iteration_tol`.
 
 from __future__ import annotations
 
+import copy
 import math
 import time
-from dataclasses import replace
 
 import numpy as np
 from numba import njit
@@ -771,7 +771,9 @@ class VOMPCController:
             value, X = self._merit(x0, U, stage, rows, discs)
             if value < merit:
                 step = alpha * float(np.max(np.abs(direction)))
-                return replace(sol, U=U, X=X), value, step
+                found = copy.copy(sol)  # dataclasses.replace re-runs __init__: 10x dearer
+                found.U, found.X = U, X
+                return found, value, step
         return None, merit, 0.0
 
     def _emergency_plan(self, x0: np.ndarray, t: float):

@@ -8,7 +8,13 @@ import numpy as np
 
 __all__ = ["plot_results"]
 
-COLOURS = {"library": "#1f77b4", "peer": "#d62728", "floor": "#2ca02c", "split": "#7f7f7f"}
+COLOURS = {
+    "library": "#1f77b4",
+    "converged": "#9467bd",
+    "peer": "#d62728",
+    "floor": "#2ca02c",
+    "split": "#7f7f7f",
+}
 
 
 def _finite(values):

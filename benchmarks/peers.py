@@ -304,7 +304,7 @@ def solve_rebuilt(structure, stage: StageData, solver: str = "clarabel") -> np.n
     """Write the step's QP in cvxpy with constants, solve it, return the first input."""
     import cvxpy as cp
 
-    from vompc_edu.backends import _CVXPY_NAMES, _CVXPY_OPTIONS
+    from vompc_edu.backends.cvxpy_unit import CVXPY_NAMES, CVXPY_OPTIONS
 
     st = structure
     w = st.weights
@@ -329,7 +329,7 @@ def solve_rebuilt(structure, stage: StageData, solver: str = "clarabel") -> np.n
     if M:
         cost += w.slack * cp.sum(S) + 0.5 * w.slack_quadratic * cp.sum_squares(S)
     problem = cp.Problem(cp.Minimize(cost), cons)
-    problem.solve(solver=_CVXPY_NAMES[solver], **_CVXPY_OPTIONS.get(solver, {}))
+    problem.solve(solver=CVXPY_NAMES[solver], **CVXPY_OPTIONS.get(solver, {}))
     if problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
         raise RuntimeError(f"cvxpy rebuilt: {problem.status}")
     return np.asarray(U.value[0], dtype=float)

@@ -274,15 +274,16 @@ def test_daqp_working_set_solve_is_the_full_soft_solve(recorded, margin):
 
 
 def test_store_sense_matches_the_numpy_warm_start():
-    from vompc_edu.backends import _daqp_sense, _store_sense
+    from vompc_edu.backends.daqp import daqp_sense
+    from vompc_edu.backends.kernels import store_sense
 
     rng = np.random.default_rng(5)
     nU, m = 6, 11
     idx = np.sort(rng.choice(m, size=7, replace=False))
     lam = rng.choice([-1.0, 0.0, 2.0], size=nU + idx.size)
     got = np.full(nU + m, 5, dtype=np.int32)
-    _store_sense(got, idx, lam, nU)
+    store_sense(got, idx, lam, nU)
     full = np.zeros(nU + m)
     full[:nU] = lam[:nU]
     full[nU + idx] = lam[nU:]
-    np.testing.assert_array_equal(got, _daqp_sense(full, np.zeros(nU + m, dtype=np.int32)))
+    np.testing.assert_array_equal(got, daqp_sense(full, np.zeros(nU + m, dtype=np.int32)))

@@ -21,8 +21,16 @@ import types
 import numpy as np
 import pytest
 
-from vompc_edu import backends, mpc
-from vompc_edu.backends import DaqpDirect, OsqpDirect, PiqpDirect, make_solver
+from vompc_edu import mpc
+from vompc_edu.backends import (
+    DaqpDirect,
+    OsqpDirect,
+    PiqpDirect,
+    base,
+    cvxpy_unit,
+    make_solver,
+    piqp,
+)
 from vompc_edu.metrics import compute_metrics
 from vompc_edu.scenario import load_scenario
 from vompc_edu.sim import SimLog, Simulation
@@ -276,7 +284,8 @@ class FakeClock:
 def clock(monkeypatch):
     fake = FakeClock()
     module = types.SimpleNamespace(perf_counter=fake.perf_counter, sleep=fake.advance)
-    monkeypatch.setattr(backends, "time", module)
+    for timed in (base, piqp, cvxpy_unit):  # every backend module that reads the clock
+        monkeypatch.setattr(timed, "time", module)
     monkeypatch.setattr(mpc, "time", module)
     return fake
 

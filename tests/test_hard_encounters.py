@@ -33,7 +33,7 @@ import numpy as np
 import pytest
 from test_sim import min_clearance, summary
 
-from vompc_edu.backends import _DAQP_STATUS
+from vompc_edu.backends.daqp import DAQP_STATUS
 from vompc_edu.metrics import compute_metrics
 from vompc_edu.mpc import FALLBACK_KINDS
 from vompc_edu.scenario import ObstacleSpec, Scenario, load_scenario
@@ -58,7 +58,7 @@ KNOWN_STATUSES = {
     "no_solution",
     "inaccurate",
     "numerics",
-    *_DAQP_STATUS.values(),
+    *DAQP_STATUS.values(),
 }
 """What a solver unit reports (`vompc_edu.backends.QPSolution.status`), bar `"error: ..."`."""
 

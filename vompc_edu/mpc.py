@@ -270,6 +270,7 @@ class VOMPCController:
         """The last plan `(X (N+1, nx), U (N, nu))`, or None before the first step."""
         if self._plan_X is None:
             return None
+        assert self._plan_U is not None, "a plan's inputs are set with its states"
         return self._plan_X, self._plan_U
 
     # --------------------------------------------------------------- linearisation
@@ -277,7 +278,7 @@ class VOMPCController:
     def _initial_guess(self, x0: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
         """Linearisation trajectory `(X (N, nx) with X[0] = x0, U (N, nu))`."""
         N, dt = self.settings.horizon, self.settings.dt
-        if self._plan_X is not None and self._plan_time is not None:
+        if self._plan_X is not None and self._plan_U is not None and self._plan_time is not None:
             lag = t - self._plan_time
             if abs(lag - dt) < 1e-9 * max(1.0, abs(t)) + 1e-12:
                 U = np.empty((N, self.model.nu))
@@ -326,8 +327,9 @@ class VOMPCController:
                 "G": np.zeros((N, M, nx)),
                 "h": np.ones((N, M)),
                 "steps": np.arange(1, N + 1, dtype=float),
-                "used": 0,
             }
+            self._rows_used = 0
+            """Half-plane sources written into the buffers' `G`, `h` at the last stage."""
             self._buffer_key = key
         return self._buffer
 
@@ -371,10 +373,10 @@ class VOMPCController:
         if rows is None:
             rows = self.oca_rows_along(Xg, obstacles, team)
         used = 0 if rows is None else rows["normals"].shape[1]
-        if used < buf.get("used", 0):  # sources removed since the last step: inert again
+        if used < self._rows_used:  # sources removed since the last step: inert again
             G[:, used:] = 0.0
             h[:, used:] = 1.0
-        buf["used"] = used
+        self._rows_used = used
         if rows is not None:
             first = min(s.vo_steps, s.horizon)
             # n . (w(x̄) + J (x - x̄)) <= offset  ->  (n J) x <= offset - n . e
@@ -553,7 +555,7 @@ class VOMPCController:
         primary_status = ""
         fallback = "none"
         iterations = 0
-        rows = None
+        rows: dict | None = None
         merit = discs = None
         line_search_time = 0.0
         for iteration in range(s.max_iterations):
@@ -586,6 +588,9 @@ class VOMPCController:
                     primary_status = chosen_status
                 break
             primary_status = chosen_status
+            # a unit sets the plan of every solution it reports found
+            assert sol.X is not None, "a found solution has its states"
+            assert sol.U is not None, "a found solution has its inputs"
             globalised = s.line_search and s.max_iterations > 1 and s.guess == "rollout"
             if globalised:
                 t_ls = time.perf_counter()
@@ -599,22 +604,30 @@ class VOMPCController:
                         solution = sol
                     break
                 sol, change = found, step
+            elif solution is None:
+                change = np.inf
             else:
-                change = np.inf if solution is None else float(np.max(np.abs(sol.U - solution.U)))
+                assert solution.U is not None, "an earlier iteration's found plan"
+                change = float(np.max(np.abs(sol.U - solution.U)))
             solution = sol
             if change < s.iteration_tol or iteration == s.max_iterations - 1:
                 break
+            assert sol.X is not None, "the accepted plan has its states"
+            assert sol.U is not None, "the accepted plan has its inputs"
             Ug = sol.U.copy()
             if globalised:  # the line search's plan is already the rollout of its inputs
                 Xg = sol.X[:-1].copy()
                 continue
-            Xg = self._rollout_guess(x0, Ug) if s.guess == "rollout" else None
-            if Xg is None:
-                Xg = sol.X[:-1].copy()
-                Xg[0] = x0
+            rolled = self._rollout_guess(x0, Ug) if s.guess == "rollout" else None
+            if rolled is None:
+                rolled = sol.X[:-1].copy()
+                rolled[0] = x0
+            Xg = rolled
         if solution is not None:
             self._plan_shifts = 0
             X, U = solution.X, solution.U
+            assert X is not None, "the step's found solution has its states"
+            assert U is not None, "the step's found solution has its inputs"
             slack = solution.s if solution.s is not None else np.zeros(self.structure.n_slack)
             if self.structure.slack_per_row and slack.size:
                 per_row = slack.reshape(s.horizon, -1)
@@ -787,6 +800,7 @@ class VOMPCController:
         s, model = self.settings, self.model
         if (
             self._plan_X is not None
+            and self._plan_U is not None
             and self._plan_time is not None
             and self._plan_shifts is not None
         ):

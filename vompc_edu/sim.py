@@ -46,7 +46,8 @@ def _pad(arrays: list[np.ndarray], fill=np.nan) -> np.ndarray:
         return np.stack(arrays)
     out = np.full((len(arrays), *shape), fill, dtype=float)
     for i, a in enumerate(arrays):
-        out[(i, *(slice(0, n) for n in a.shape))] = a
+        index: tuple[int | slice, ...] = (i, *(slice(0, n) for n in a.shape))
+        out[index] = a
     return out
 
 
@@ -185,7 +186,8 @@ class SimLog:
         """Write every array and the metadata (as JSON) to a compressed `.npz`."""
         arrays = dict(self.arrays())
         arrays["meta_json"] = np.asarray(json.dumps(self.meta))
-        np.savez_compressed(path, **arrays)
+        # numpy's stub lets a ** mapping match its `allow_pickle: bool` keyword
+        np.savez_compressed(path, **arrays)  # type: ignore[arg-type]
 
     @classmethod
     def load(cls, path: str | Path | io.BytesIO) -> SimLog:

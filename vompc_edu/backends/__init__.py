@@ -20,6 +20,10 @@ checked finite before a solve; the answer is checked finite and feasible within
 `FEASIBILITY_TOL` after it. On the direct backend `"auto"` is DAQP on the condensed form
 (the OCA rows as DAQP's weighted soft rows) for short horizons and PIQP on the sparse form
 for long ones (`AUTO_DENSE_INPUTS`); on qpsolvers it is PIQP, on cvxpy Clarabel.
+
+One file per unit: `base` (`QPSolution`, `QPSolver`, `check_point`), `daqp`, `osqp`,
+`piqp`, `qpsolvers_unit`, `cvxpy_unit`, and `kernels` (every numba kernel of the package,
+in one file so that numba's cache sees an edit to any of them); this module is the registry.
 """
 
 from __future__ import annotations

@@ -19,6 +19,7 @@ DAQP_STATUS = {
     -6: "overdetermined_initial_set",
     -7: "time_limit",
 }
+"""DAQP's exit flags of a failed solve and the unit status each is reported as."""
 
 
 def daqp_sense(lam: np.ndarray, base: np.ndarray) -> np.ndarray:

@@ -287,3 +287,54 @@ def test_store_sense_matches_the_numpy_warm_start():
     full[:nU] = lam[:nU]
     full[nU + idx] = lam[nU:]
     np.testing.assert_array_equal(got, daqp_sense(full, np.zeros(nU + m, dtype=np.int32)))
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_condensed_unpack_matches_the_numpy_states(seed):
+    """The compiled states of a solution equal `T_k [1; U]` in numpy, on random stages."""
+    st, stage = _random_structure_and_stage(np.random.default_rng(90 + seed))
+    asm = CondensedAssembler(st)
+    qp = asm.assemble(stage)
+    rng = np.random.default_rng(seed)
+    for scale in (0.0, 1.0, 10.0):
+        z = scale * rng.normal(size=qp.n)
+        fast, slow = asm.unpack(z, stage), asm.unpack_numpy(z, stage)
+        for a, b, name in zip(fast, slow, ("X", "U", "s"), strict=True):
+            _close(a, b, name)
+        _close(fast[0][0], stage.x0, "X[0]")
+
+
+def test_condensed_unpack_matches_the_numpy_states_on_recorded_stages(recorded):
+    for c, x0, t, obstacles, team, _ in recorded:
+        stage = c.build_stage(x0, t, obstacles, team)
+        asm = CondensedAssembler(c.structure)
+        qp = asm.assemble(stage)
+        z = np.random.default_rng(len(obstacles.radii)).normal(size=qp.n)
+        for a, b in zip(asm.unpack(z, stage), asm.unpack_numpy(z, stage), strict=True):
+            _close(a, b)
+
+
+@pytest.mark.parametrize("from_guess", [True, False])
+@pytest.mark.parametrize("margin", [np.inf, 0.3, 0.0, -np.inf])
+def test_working_set_screen_matches_the_numpy_masks(from_guess, margin):
+    from vompc_edu.backends.daqp import GUESS_ACTIVE, join_violated_numpy, screen_rows_numpy
+    from vompc_edu.backends.kernels import join_violated, screen_rows
+
+    rng = np.random.default_rng(7)
+    nU, m = 5, 40
+    # residuals on both sides of every threshold, exactly on some, and one NaN
+    res = rng.choice([-1.0, -0.3, -0.1, -GUESS_ACTIVE, -1e-9, 0.0, 1e-9, 0.2], size=m)
+    res[3] = np.nan
+    base = rng.choice(np.array([0, 1, 3, 8], dtype=np.int32), size=nU + m)
+    got_sense, want_sense = base.copy(), base.copy()
+    got = np.empty(m, dtype=np.bool_)
+    screen_rows(res, got_sense, nU, margin, GUESS_ACTIVE, from_guess, got)
+    want = screen_rows_numpy(res, want_sense, nU, margin, GUESS_ACTIVE, from_guess)
+    np.testing.assert_array_equal(got, want)
+    np.testing.assert_array_equal(got_sense, want_sense)
+    after = rng.normal(size=m)
+    n_got = join_violated(after, got)
+    n_want = join_violated_numpy(after, want)
+    assert n_got == n_want
+    np.testing.assert_array_equal(got, want)
+    assert join_violated(after, got) == 0  # every violated row is in now

@@ -7,7 +7,14 @@ from typing import ClassVar
 import numpy as np
 
 from vompc_edu.backends.base import QPSolver
-from vompc_edu.backends.kernels import DAQP_SOFT, bounds_sense, fill_working, store_sense
+from vompc_edu.backends.kernels import (
+    DAQP_SOFT,
+    bounds_sense,
+    fill_working,
+    join_violated,
+    screen_rows,
+    store_sense,
+)
 from vompc_edu.qp import CondensedAssembler, QPStructure, QuadraticProgram, StageData
 
 DAQP_STATUS = {
@@ -31,6 +38,20 @@ def daqp_sense(lam: np.ndarray, base: np.ndarray) -> np.ndarray:
     sense[lam > 0] |= 1
     sense[lam < 0] |= 3
     return sense
+
+
+def screen_rows_numpy(res, sense_all, nU, margin, guess_active, from_guess) -> np.ndarray:
+    """The numpy form of `screen_rows` (its test oracle): the first working set."""
+    if from_guess:
+        sense_all[nU:] = np.where(res > -guess_active, 1, 0)
+    return (res > -margin) | ((sense_all[nU:] & 1) != 0)
+
+
+def join_violated_numpy(res, working) -> int:
+    """The numpy form of `join_violated` (its test oracle)."""
+    joined = (res > 0.0) & ~working
+    working |= joined
+    return int(joined.sum())
 
 
 SCREEN_MARGIN = 0.3
@@ -194,10 +215,10 @@ class DaqpDirect(QPSolver):
             bounds_sense(x_ref, bupper, blower, self._sense)
         res = np.empty(m)
         residuals(x_ref, res)
-        if self._reference is not None and self._reference.size == nU:
-            # rows binding at the guess start active (the guess is the plan the solution is near)
-            self._sense[nU:] = np.where(res > -GUESS_ACTIVE, 1, 0)
-        working = (res > -self.screen_margin) | ((self._sense[nU:] & 1) != 0)
+        working = np.empty(m, dtype=np.bool_)
+        # rows binding at the guess start active (the guess is the plan the solution is near)
+        from_guess = self._reference is not None and self._reference.size == nU
+        screen_rows(res, self._sense, nU, self.screen_margin, GUESS_ACTIVE, from_guess, working)
         rounds = total_iterations = 0
         cold = False
         while True:
@@ -234,12 +255,10 @@ class DaqpDirect(QPSolver):
                 return None, DAQP_STATUS.get(exitflag, f"exitflag {exitflag}"), total_iterations
             x = np.asarray(x, dtype=float)
             residuals(x, res)
-            # the working set's optimum is the QP's when no row outside it is violated
-            joined = (res > 0.0) & ~working
             lam = info.get("lam") if isinstance(info, dict) else None
-            if not joined.any():
+            # the working set's optimum is the QP's when no row outside it is violated
+            if not join_violated(res, working):
                 break
-            working |= joined
             if lam is not None:  # the next round starts from this round's active set
                 store_sense(self._sense, idx, np.asarray(lam, dtype=float), nU)
         if lam is None:

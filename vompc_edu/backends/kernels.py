@@ -69,3 +69,28 @@ def store_sense(sense_all, idx, lam, nU) -> None:
             sense_all[i] = 1
         elif lam[j] < 0:
             sense_all[i] = 3
+
+
+@njit(cache=True)
+def screen_rows(res, sense_all, nU, margin, guess_active, from_guess, working) -> None:
+    """The first working set of the rows with residuals `res` at the reference point.
+
+    With `from_guess`, a row binding at the guess (`res > -guess_active`) starts active
+    (1), any other inactive (0). A row joins `working` when it is within `margin` of
+    binding (`res > -margin`) or starts active.
+    """
+    for r in range(res.shape[0]):
+        if from_guess:
+            sense_all[nU + r] = 1 if res[r] > -guess_active else 0
+        working[r] = res[r] > -margin or (sense_all[nU + r] & 1) != 0
+
+
+@njit(cache=True)
+def join_violated(res, working) -> int:
+    """Rows violated at `res` (`res > 0`) outside `working` join it; returns how many."""
+    joined = 0
+    for r in range(res.shape[0]):
+        if res[r] > 0.0 and not working[r]:
+            working[r] = True
+            joined += 1
+    return joined

@@ -14,6 +14,7 @@ from vompc_edu.qp.kernels import (
     row_residuals,
     rows_kernel,
     rows_of,
+    states_kernel,
 )
 from vompc_edu.qp.problem import OUTPUTS, QPStructure, QuadraticProgram, StageData, TrackingTargets
 
@@ -247,6 +248,16 @@ class CondensedAssembler:
 
     def unpack(self, z: np.ndarray, stage: StageData) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """`(X (N+1, nx), U (N, nu), s (n_slack,))`; states from the last `propagate` call."""
+        st = self.structure
+        U = z[self.layout["u"]]
+        X = np.empty((st.horizon + 1, st.nx))
+        states_kernel(self._T, stage.x0, np.ascontiguousarray(U, dtype=np.float64), X)
+        return X, U.reshape(st.horizon, st.nu), z[self.layout["s"]].copy()
+
+    def unpack_numpy(
+        self, z: np.ndarray, stage: StageData
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """`unpack` in numpy, `X[k+1] = T_k [1; U]`: the oracle of its compiled form."""
         st = self.structure
         U = z[self.layout["u"]]
         X = np.empty((st.horizon + 1, st.nx))

@@ -20,6 +20,7 @@ __all__ = [
     "rows_kernel",
     "rows_of",
     "sparse_kernel",
+    "states_kernel",
     "targets_kernel",
 ]
 
@@ -328,6 +329,25 @@ def row_residuals(T, G, h, U, X, out):
             for j in range(nx):
                 acc += G[k, m, j] * X[k, j]
             out[k * M + m] = acc
+
+
+@njit(cache=True, error_model="numpy")
+def states_kernel(T, x0, U, X):
+    """`X[0] = x0`, `X[k+1] = T_k [1; U]` into `X (N+1, nx)`: the condensed plan's states.
+
+    Only the causal columns `1..nu (k+1)` of `T_k` are read (the rest are zero).
+    """
+    N, nx = T.shape[0], T.shape[1]
+    nu = U.shape[0] // N
+    for i in range(nx):
+        X[0, i] = x0[i]
+    for k in range(N):
+        L = nu * (k + 1)
+        for i in range(nx):
+            acc = T[k, i, 0]
+            for col in range(L):
+                acc += T[k, i, 1 + col] * U[col]
+            X[k + 1, i] = acc
 
 
 @njit(cache=True, error_model="numpy")

@@ -43,3 +43,25 @@ def browser():
         chromium = launch_chromium(p)
         yield chromium
         chromium.close()
+
+
+@pytest.fixture
+def hub_of():
+    """Serve a `SessionHub` in a mode, with its loop; stopped after the test."""
+    from vompc_edu.scenario import load_scenario
+    from vompc_edu.viewer import HubLoop, SessionHub, make_server
+
+    made = []
+
+    def make(mode: str, **kw):
+        server = make_server("127.0.0.1", 0)
+        hub = SessionHub(server, load_scenario("paper_obstacles"), mode=mode, **kw)
+        loop = HubLoop(hub)
+        loop.start()
+        made.append((server, loop))
+        return hub
+
+    yield make
+    for server, loop in made:
+        loop.stop()
+        server.stop()

@@ -244,28 +244,6 @@ def test_the_panel_cone_moves_with_an_edited_obstacle_velocity(app):
 
 
 # ------------------------------------------------------------------------- modes
-@pytest.fixture
-def hub_of():
-    """Serve a `SessionHub` in a mode, with its loop; stopped after the test."""
-    from vompc_edu.scenario import load_scenario
-    from vompc_edu.viewer import HubLoop, SessionHub, make_server
-
-    made = []
-
-    def make(mode: str, **kw):
-        server = make_server("127.0.0.1", 0)
-        hub = SessionHub(server, load_scenario("paper_obstacles"), mode=mode, **kw)
-        loop = HubLoop(hub)
-        loop.start()
-        made.append((server, loop))
-        return hub
-
-    yield make
-    for server, loop in made:
-        loop.stop()
-        server.stop()
-
-
 def _wait(predicate, timeout=20.0):
     import time
 

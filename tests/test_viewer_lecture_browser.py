@@ -16,26 +16,7 @@ from test_viewer_browser import (  # the module skips itself without chromium or
 
 pytestmark = pytest.mark.browser
 
-from vompc_edu.scenario import load_scenario  # noqa: E402
-from vompc_edu.viewer import HubLoop, SessionHub, ViewerApp, ViewerLoop, make_server  # noqa: E402
-
-
-@pytest.fixture
-def hub_of():
-    made = []
-
-    def make(mode: str, **kw):
-        server = make_server("127.0.0.1", 0)
-        hub = SessionHub(server, load_scenario("paper_obstacles"), mode=mode, **kw)
-        loop = HubLoop(hub)
-        loop.start()
-        made.append((server, loop))
-        return hub
-
-    yield make
-    for server, loop in made:
-        loop.stop()
-        server.stop()
+from vompc_edu.viewer import ViewerApp, ViewerLoop, make_server  # noqa: E402
 
 
 def open_page(browser, server):

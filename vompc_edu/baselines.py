@@ -42,7 +42,7 @@ from vompc_edu.plans import (
     check_step_arguments,
     robot_indices,
 )
-from vompc_edu.rows import oca_rows_along, row_sources
+from vompc_edu.rows import oca_rows_along, settings_row_sources
 from vompc_edu.settings import MPCSettings
 
 __all__ = ["ORCA_TIME_HORIZON", "ORCAController", "mpc_without_vo_settings", "orca_velocity"]
@@ -332,15 +332,8 @@ class ORCAController:
         ORCA's own VO horizon, and no passing angle (RVO2's rule).
         """
         s = self.settings
-        sources = row_sources(
-            obstacles,
-            team,
-            index=self.index,
-            safety_radius=self.safety_radius,
-            avoid_obstacles=s.avoid_obstacles,
-            avoid_robots=s.avoid_robots,
-            obstacle_responsibility=s.obstacle_responsibility,
-            robot_responsibility=s.robot_responsibility,
+        sources = settings_row_sources(
+            s, obstacles, team, index=self.index, safety_radius=self.safety_radius
         )
         horizon = s.tau if self.time_horizon is None else self.time_horizon
         p_a = self.model.position(x0)[None]

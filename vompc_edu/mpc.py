@@ -46,8 +46,8 @@ from vompc_edu.rows import (
     disc_centres,
     oca_rows_along,
     oca_stage_rows,
-    row_sources,
     separation_rows,
+    settings_row_sources,
 )
 from vompc_edu.settings import MPCSettings
 
@@ -230,6 +230,8 @@ class VOMPCController:
         )
         self.solver: QPSolver = make_solver(s.backend, s.solver, self.structure, s.time_limit)
         self._fallbacks: dict[str, QPSolver] = {}
+        self._sources_made: tuple[tuple, RowSources] | None = None
+        """The last step's row sources, with the key (radii, settings) they were made for."""
 
     def reconfigure(self, settings: MPCSettings) -> None:
         """Change settings; rebuilds the problem (weights and sizes are compiled in)."""
@@ -459,19 +461,12 @@ class VOMPCController:
             s.obstacle_responsibility,
             s.robot_responsibility,
         )
-        if getattr(self, "_sources_key", None) != key:
-            self._sources_cache = row_sources(
-                obstacles,
-                team,
-                index=self.index,
-                safety_radius=self.safety_radius,
-                avoid_obstacles=s.avoid_obstacles,
-                avoid_robots=s.avoid_robots,
-                obstacle_responsibility=s.obstacle_responsibility,
-                robot_responsibility=s.robot_responsibility,
+        if self._sources_made is None or self._sources_made[0] != key:
+            made = settings_row_sources(
+                s, obstacles, team, index=self.index, safety_radius=self.safety_radius
             )
-            self._sources_key = key
-        return self._sources_cache
+            self._sources_made = (key, made)
+        return self._sources_made[1]
 
     # ---------------------------------------------------------------------- solve
 

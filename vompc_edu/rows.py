@@ -40,6 +40,7 @@ __all__ = [
     "row_sources",
     "separation_rows",
     "separation_rows_numpy",
+    "settings_row_sources",
 ]
 
 _TINY_SQ = 1e-200
@@ -114,6 +115,26 @@ def row_sources(
         ("robot", int(j)) for j in others
     )
     return RowSources(n_obs, others, radius, resp, tie, sources)
+
+
+def settings_row_sources(
+    settings, obstacles, team, *, index: int, safety_radius: float
+) -> RowSources:
+    """`row_sources` with the choices of `settings` (an `MPCSettings`).
+
+    Which sources to avoid and the share of each escape robot `index` takes: VO-MPC and ORCA
+    build their sources alike.
+    """
+    return row_sources(
+        obstacles,
+        team,
+        index=index,
+        safety_radius=safety_radius,
+        avoid_obstacles=settings.avoid_obstacles,
+        avoid_robots=settings.avoid_robots,
+        obstacle_responsibility=settings.obstacle_responsibility,
+        robot_responsibility=settings.robot_responsibility,
+    )
 
 
 def _team_arrays(team, sources: RowSources):

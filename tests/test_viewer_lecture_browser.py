@@ -84,7 +84,10 @@ def test_sandbox_mode_pages_edit_different_obstacles_and_see_only_their_own(brow
         page_b.get_by_label("Obstacle", exact=True).click()
         page_b.get_by_role("option", name="obstacle2").click()
         wait_for(lambda: app_b.selected_obstacle == 1)
-        type_into(input_of(page_b, "Velocity [m/s]", 1), "0.2")
+        # the page shows obstacle2's velocity before it is edited (the GUI sync has arrived)
+        field_b = input_of(page_b, "Velocity [m/s]", 1)
+        wait_for(lambda: float(field_b.input_value()) == pytest.approx(v0[1][1]))
+        type_into(field_b, "0.2")
         wait_for(lambda: np.isclose(app_a.sim.obstacles.velocities[0][0], 0.3))
         wait_for(lambda: np.isclose(app_b.sim.obstacles.velocities[1][1], 0.2))
         with app_a.lock, app_b.lock:

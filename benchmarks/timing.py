@@ -98,13 +98,18 @@ def round_robin(
     start = time.perf_counter()
     done = reps
     gc_was_enabled = gc.isenabled()
+    # one collection before the warm-up pass, none during the run: a full collection walks
+    # every object, flushes the CPU caches and returns freed memory, costs that the steps
+    # after it pay for several instants and a control loop never does (collecting before
+    # every instant made the library's one-QP step 2.1x dearer and the DAQP floor 1.4x; once
+    # per repetition, 1.3x and 1.02x)
+    gc.collect()
+    gc.disable()
     try:
         for r in range(-warmup, reps):
             for i, inst in enumerate(instants):
                 shift = ((r + warmup) * n + i) % len(paths)
                 order = list(paths[shift:]) + list(paths[:shift])
-                gc.collect()
-                gc.disable()
                 for p in order:
                     limit = getattr(p, "reps_limit", None)
                     if r >= 0 and limit is not None and r >= limit:
@@ -134,7 +139,6 @@ def round_robin(
                         cpu[p.name][r, i] = used
                         if u is not None:
                             inputs[p.name][r, i] = u
-                gc.enable()
             if r >= 0 and time_budget is not None and time.perf_counter() - start > time_budget:
                 done = r + 1
                 break

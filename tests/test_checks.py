@@ -97,6 +97,28 @@ def test_vector_and_array_shapes() -> None:
         checks.array([2 * checks.MAX_MAGNITUDE], "X", (1,))
 
 
+@pytest.mark.parametrize("shape", [(7,), (3, 4), (2, 3, 2)])
+def test_array_accepts_and_refuses_as_numpy_reductions_say(shape) -> None:
+    """The one-pass compiled check against numpy's isfinite/min/max, on F-ordered input too."""
+    rng = np.random.default_rng(len(shape))
+    bound = BOUNDS["velocity"]
+    for trial in range(200):
+        value = rng.uniform(-1.2e3, 1.2e3, size=shape)
+        if trial % 3 == 0:
+            value.flat[rng.integers(value.size)] = rng.choice([math.nan, math.inf, -math.inf])
+        if trial % 5 == 0:
+            value = np.asfortranarray(value)
+        finite = bool(np.all(np.isfinite(value)))
+        inside = finite and value.min() >= bound.low and value.max() <= bound.high
+        if inside:
+            np.testing.assert_array_equal(checks.array(value, "v", shape, "velocity"), value)
+            continue
+        with pytest.raises(InputError) as info:
+            checks.array(value, "v", shape, "velocity")
+        want = "must be finite" if not finite else "must be within ±1000 m/s element-wise"
+        assert info.value.reason == want
+
+
 def test_table_keys_tables_and_strings_name_the_entry() -> None:
     assert checks.table({"a": 1}, "mpc") == {"a": 1}
     with pytest.raises(InputError, match="must be a table, got 3") as info:

@@ -27,6 +27,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from numba import njit
 
 __all__ = [
     "BOUNDS",
@@ -407,14 +408,30 @@ def array(
             + ")"
         )
         raise InputError(field, f"must have shape {want}, got {result.shape}", source)
-    if not np.all(np.isfinite(result)):
+    finite, low, high = _finite_range(result.ravel())
+    if not finite:
         raise InputError(field, "must be finite", source)
     limits = _bound(bound)
-    if limits is not None and result.size:
-        low, high = float(result.min()), float(result.max())
-        if low < limits.low or high > limits.high:
-            raise InputError(field, f"must be {limits.describe()} element-wise", source)
+    if limits is not None and result.size and (low < limits.low or high > limits.high):
+        raise InputError(field, f"must be {limits.describe()} element-wise", source)
     return result
+
+
+@njit(cache=True)
+def _finite_range(values):
+    """`(every value finite, smallest, largest)` of a flat array, in one pass.
+
+    One compiled pass instead of four numpy reductions: `array` checks every step's
+    state and horizon times, where the reductions' call overhead outweighed the work.
+    """
+    low = math.inf
+    high = -math.inf
+    for x in values:
+        if not math.isfinite(x):
+            return False, low, high
+        low = min(low, x)
+        high = max(high, x)
+    return True, low, high
 
 
 # ---------------------------------------------------------------------------------------------

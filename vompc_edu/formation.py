@@ -351,7 +351,9 @@ class LinePath(LeaderPath):
 
     def velocity(self, t: Any) -> np.ndarray:  # noqa: D102
         times = _times(t)
-        return np.broadcast_to(self.mean_velocity, (*times.shape, 2)).copy()
+        velocity = np.empty((*times.shape, 2))
+        velocity[...] = self.mean_velocity
+        return velocity
 
     def max_speed(self) -> float:  # noqa: D102
         return float(np.hypot(*self.mean_velocity))

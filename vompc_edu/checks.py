@@ -418,7 +418,7 @@ def array(
 
 
 @njit(cache=True)
-def _finite_range(values):
+def _finite_range(values: np.ndarray) -> tuple[bool, float, float]:
     """`(every value finite, smallest, largest)` of a flat array, in one pass.
 
     One compiled pass instead of four numpy reductions: `array` checks every step's

@@ -80,9 +80,9 @@ class History:
         times = np.arange(0.0, scenario.duration + 1e-9, LEADER_PATH_PERIOD)
         self.leader_path = np.asarray(scenario.leader.position(times), dtype=float)
         """The leader's path over the scenario's duration [m], `(k, 2)`."""
-        self.links = sorted(
+        self.links: list[tuple[int, int]] = sorted(
             {
-                tuple(sorted((i, j)))
+                (min(i, int(j)), max(i, int(j)))
                 for i in range(sim.n_robots)
                 for j in sim.formation.neighbours(i)
             }

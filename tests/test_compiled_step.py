@@ -273,6 +273,27 @@ def test_daqp_working_set_solve_is_the_full_soft_solve(recorded, margin):
         assert max(rounds) == 1
 
 
+def test_daqp_starts_a_step_cold_and_continues_an_iteration_warm(recorded):
+    """A new step's solve repeats the cold solve's iterations exactly; the same stage
+    continued (`continued=True`) starts from the last active set and needs fewer, with
+    the same optimum."""
+    from vompc_edu.backends import make_solver
+
+    saved = 0
+    for c, x0, t, obstacles, team, _ in recorded:
+        stage = c.build_stage(x0, t, obstacles, team)
+        unit = make_solver("direct", "daqp", c.structure)
+        cold = unit.solve(stage)
+        again = unit.solve(stage)
+        warm = unit.solve(stage, continued=True)
+        assert cold.found and again.found and warm.found
+        assert again.iterations == cold.iterations
+        assert warm.iterations <= cold.iterations
+        saved += cold.iterations - warm.iterations
+        np.testing.assert_allclose(warm.U, cold.U, atol=1e-9)
+    assert saved > 0  # the warm start is used somewhere
+
+
 def test_store_sense_matches_the_numpy_warm_start():
     from vompc_edu.backends.daqp import daqp_sense
     from vompc_edu.backends.kernels import store_sense
@@ -314,22 +335,21 @@ def test_condensed_unpack_matches_the_numpy_states_on_recorded_stages(recorded):
             _close(a, b)
 
 
-@pytest.mark.parametrize("from_guess", [True, False])
 @pytest.mark.parametrize("margin", [np.inf, 0.3, 0.0, -np.inf])
-def test_working_set_screen_matches_the_numpy_masks(from_guess, margin):
-    from vompc_edu.backends.daqp import GUESS_ACTIVE, join_violated_numpy, screen_rows_numpy
+def test_working_set_screen_matches_the_numpy_masks(margin):
+    from vompc_edu.backends.daqp import join_violated_numpy, screen_rows_numpy
     from vompc_edu.backends.kernels import join_violated, screen_rows
 
     rng = np.random.default_rng(7)
     nU, m = 5, 40
     # residuals on both sides of every threshold, exactly on some, and one NaN
-    res = rng.choice([-1.0, -0.3, -0.1, -GUESS_ACTIVE, -1e-9, 0.0, 1e-9, 0.2], size=m)
+    res = rng.choice([-1.0, -0.3, -0.1, -1e-6, -1e-9, 0.0, 1e-9, 0.2], size=m)
     res[3] = np.nan
     base = rng.choice(np.array([0, 1, 3, 8], dtype=np.int32), size=nU + m)
     got_sense, want_sense = base.copy(), base.copy()
     got = np.empty(m, dtype=np.bool_)
-    screen_rows(res, got_sense, nU, margin, GUESS_ACTIVE, from_guess, got)
-    want = screen_rows_numpy(res, want_sense, nU, margin, GUESS_ACTIVE, from_guess)
+    screen_rows(res, got_sense, nU, margin, got)
+    want = screen_rows_numpy(res, want_sense, nU, margin)
     np.testing.assert_array_equal(got, want)
     np.testing.assert_array_equal(got_sense, want_sense)
     after = rng.normal(size=m)

@@ -536,8 +536,8 @@ class VOMPCController:
         s = self.settings
         deadline = None if s.time_limit is None else time.perf_counter() + s.time_limit
 
-        def budget() -> dict[str, float]:
-            return {} if deadline is None else {"budget": deadline - time.perf_counter()}
+        def budget() -> float | None:
+            return None if deadline is None else deadline - time.perf_counter()
 
         x0, t, obstacles = self._check_step(x0, t, obstacles, team)
         self._ensure_slots(obstacles, team)
@@ -561,7 +561,7 @@ class VOMPCController:
             stage, rows = self._stage(x0, t, Xg, Ug, obstacles, team, keep, not iteration)
             build_time += time.perf_counter() - t0
             vo_time += self._vo_time
-            sol = self.solver.solve(stage, **budget())
+            sol = self.solver.solve(stage, budget(), continued=iteration > 0)
             iterations += 1
             attempts.append((sol.backend, sol.solver, sol.status))
             build_time += sol.assemble_time
@@ -570,7 +570,7 @@ class VOMPCController:
             chosen_status = sol.status
             if not sol.found:
                 for unit in self._fallback_units():
-                    sol = unit.solve(stage, **budget())
+                    sol = unit.solve(stage, budget())
                     attempts.append((sol.backend, sol.solver, sol.status))
                     build_time += sol.assemble_time
                     assemble_time += sol.assemble_time

@@ -37,7 +37,7 @@ from vompc_edu.backends.base import (
     installed_module,
 )
 from vompc_edu.backends.cvxpy_unit import CVXPY_NAMES, CvxpyUnit, cvxpy_unit_type
-from vompc_edu.backends.daqp import GUESS_ACTIVE, SCREEN_MARGIN, WORKING_CHUNK, DaqpDirect
+from vompc_edu.backends.daqp import SCREEN_MARGIN, WORKING_CHUNK, DaqpDirect
 from vompc_edu.backends.osqp import OsqpDirect
 from vompc_edu.backends.piqp import PiqpDirect
 from vompc_edu.backends.qpsolvers_unit import QpsolversUnit, qpsolvers_unit_type
@@ -46,7 +46,6 @@ from vompc_edu.qp import QPStructure
 __all__ = [
     "AUTO_DENSE_INPUTS",
     "FEASIBILITY_TOL",
-    "GUESS_ACTIVE",
     "SCREEN_MARGIN",
     "WORKING_CHUNK",
     "CvxpyUnit",

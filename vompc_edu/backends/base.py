@@ -86,6 +86,8 @@ class QPSolver:
         )
         self.last_qp: QuadraticProgram | None = None
         self._deadline: float | None = None
+        self.continued = False
+        """Whether the current solve continues the last one's step (`solve`)."""
 
     def remaining(self) -> float | None:
         """Wall time [s] left of the current solve's limit (negative once past it), or None."""
@@ -112,13 +114,18 @@ class QPSolver:
             **kw,
         )
 
-    def solve(self, stage: StageData, budget: float | None = None) -> QPSolution:
+    def solve(
+        self, stage: StageData, budget: float | None = None, *, continued: bool = False
+    ) -> QPSolution:
         """Assemble, check, solve, check; a failure is a status, not an exception.
 
         `budget` [s] is the wall time the caller can spare (the rest of a control step's
         limit); the solve is bounded by the smaller of it and `time_limit`. With nothing
-        left the unit returns `"time_limit"` at once.
+        left the unit returns `"time_limit"` at once. `continued` says the stage is a later
+        iteration of the step this unit solved last (the same rows, re-linearised): a unit
+        may warm-start from that solve (DAQP does; a new step starts cold).
         """
+        self.continued = continued
         t0 = time.perf_counter()
         limit = self._start(budget)
         if limit is not None and limit <= 0:

@@ -44,11 +44,14 @@ class CvxpyUnit(QPSolver):
         self.last_qp = None
         self._deadline = None
 
-    def solve(self, stage: StageData, budget: float | None = None) -> QPSolution:
+    def solve(
+        self, stage: StageData, budget: float | None = None, *, continued: bool = False
+    ) -> QPSolution:
         """Assign the Parameters and let cvxpy call the solver.
 
         A cvxpy solve cannot be interrupted: the limit is checked before it and after it
-        (a late answer is reported as `"time_limit"`).
+        (a late answer is reported as `"time_limit"`). cvxpy warm-starts from its last
+        solve whether `continued` or not.
         """
         import cvxpy as cp
 

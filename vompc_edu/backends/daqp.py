@@ -9,7 +9,6 @@ import numpy as np
 from vompc_edu.backends.base import QPSolver
 from vompc_edu.backends.kernels import (
     DAQP_SOFT,
-    bounds_sense,
     fill_working,
     join_violated,
     screen_rows,
@@ -40,10 +39,8 @@ def daqp_sense(lam: np.ndarray, base: np.ndarray) -> np.ndarray:
     return sense
 
 
-def screen_rows_numpy(res, sense_all, nU, margin, guess_active, from_guess) -> np.ndarray:
+def screen_rows_numpy(res, sense_all, nU, margin) -> np.ndarray:
     """The numpy form of `screen_rows` (its test oracle): the first working set."""
-    if from_guess:
-        sense_all[nU:] = np.where(res > -guess_active, 1, 0)
     return (res > -margin) | ((sense_all[nU:] & 1) != 0)
 
 
@@ -59,10 +56,6 @@ SCREEN_MARGIN = 0.3
 stage's linearisation inputs (else the last solution) is above `-SCREEN_MARGIN` [m/s]
 (or it was active last time); only the cost of the solve
 depends on it, never the answer (`DaqpDirect`)."""
-
-GUESS_ACTIVE = 1e-6
-"""A row starts active in DAQP's warm start when its residual at the guess is above
-`-GUESS_ACTIVE` [m/s]."""
 
 WORKING_CHUNK = 8
 """DAQP models are kept for working sets in multiples of this many rows (the rest padding)."""
@@ -91,8 +84,9 @@ class DaqpDirect(QPSolver):
     problem is solved again (finitely often: $W$ only grows). The rows outside $W$ are
     never formed on the inputs: their residuals come from the predicted states,
     $G_{k} x_{k+1} - h_k$ (`CondensedAssembler.row_residuals`). DAQP models persist per
-    working-set size (in multiples of `WORKING_CHUNK`) and are warm-started from the
-    last active set.
+    working-set size (in multiples of `WORKING_CHUNK`). The first solve of a step starts
+    cold; a later iteration of the same step (`solve(..., continued=True)`) and every
+    later round start from the last active set.
     """
 
     backend, name, form, module = "direct", "daqp", "condensed", "daqp"
@@ -208,17 +202,19 @@ class DaqpDirect(QPSolver):
         H, f, bupper, blower, residuals, rows = self._rows(qp)
         if self._sense is None or self._sense.size != nU + m:
             self._sense = np.zeros(nU + m, dtype=np.int32)
+        elif not self.continued:
+            # a new step starts cold: starting from the guess's active set (the bounds it
+            # holds, the rows binding there) cost DAQP 14 % more time on the recorded steps,
+            # as DAQP adds a warm set's constraints one at a time; a later iteration of the
+            # same step starts from the last solve's active set (docs/benchmarks.md)
+            self._sense[:] = 0
         x_ref = self._reference
         if x_ref is None or x_ref.size != nU:
             x_ref = self._x if self._x is not None else np.zeros(nU)
-        else:  # inputs the guess holds at a bound start active there (DAQP adds them one by one)
-            bounds_sense(x_ref, bupper, blower, self._sense)
         res = np.empty(m)
         residuals(x_ref, res)
         working = np.empty(m, dtype=np.bool_)
-        # rows binding at the guess start active (the guess is the plan the solution is near)
-        from_guess = self._reference is not None and self._reference.size == nU
-        screen_rows(res, self._sense, nU, self.screen_margin, GUESS_ACTIVE, from_guess, working)
+        screen_rows(res, self._sense, nU, self.screen_margin, working)
         rounds = total_iterations = 0
         cold = False
         while True:

@@ -38,23 +38,6 @@ def fill_working(bupper, blower, sense_all, idx, Aw, bu, bl, sense) -> None:
 
 
 @njit(cache=True)
-def bounds_sense(U, bupper, blower, sense_all) -> None:
-    """Warm start of the input bounds from inputs `U`.
-
-    Active (1) where `U` is at its upper bound, active at the lower (3) where at its
-    lower, inactive elsewhere.
-    """
-    for i in range(U.shape[0]):
-        tol = 1e-9 * (1.0 + abs(bupper[i]))
-        if U[i] >= bupper[i] - tol:
-            sense_all[i] = 1
-        elif U[i] <= blower[i] + tol:
-            sense_all[i] = 3
-        else:
-            sense_all[i] = 0
-
-
-@njit(cache=True)
 def store_sense(sense_all, idx, lam, nU) -> None:
     """Every bound's and row's warm start from the working set's multipliers `lam`.
 
@@ -72,16 +55,13 @@ def store_sense(sense_all, idx, lam, nU) -> None:
 
 
 @njit(cache=True)
-def screen_rows(res, sense_all, nU, margin, guess_active, from_guess, working) -> None:
+def screen_rows(res, sense_all, nU, margin, working) -> None:
     """The first working set of the rows with residuals `res` at the reference point.
 
-    With `from_guess`, a row binding at the guess (`res > -guess_active`) starts active
-    (1), any other inactive (0). A row joins `working` when it is within `margin` of
-    binding (`res > -margin`) or starts active.
+    A row joins `working` when it is within `margin` of binding (`res > -margin`) or
+    starts active in the warm start `sense_all` (bit 1).
     """
     for r in range(res.shape[0]):
-        if from_guess:
-            sense_all[nU + r] = 1 if res[r] > -guess_active else 0
         working[r] = res[r] > -margin or (sense_all[nU + r] & 1) != 0
 
 

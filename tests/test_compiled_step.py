@@ -286,7 +286,9 @@ def test_daqp_starts_a_step_cold_and_continues_an_iteration_warm(recorded):
         cold = unit.solve(stage)
         again = unit.solve(stage)
         warm = unit.solve(stage, continued=True)
-        assert cold.found and again.found and warm.found
+        assert cold.found
+        assert again.found
+        assert warm.found
         assert again.iterations == cold.iterations
         assert warm.iterations <= cold.iterations
         saved += cold.iterations - warm.iterations

@@ -157,14 +157,20 @@ def condensed_kernel(
                     acc += A[0, i, j] * x0[j]
                 T[0, i, 0] = acc
         else:
+            # row by row over contiguous columns (the loop numba vectorises)
             prev = L - nu
             for i in range(nx):
+                row = T[k, i]
                 for col in range(prev):
-                    acc = 0.0
-                    for j in range(nx):
-                        acc += A[k, i, j] * T[k - 1, j, col]
-                    T[k, i, col] = acc
-                T[k, i, 0] += c[k, i]
+                    row[col] = 0.0
+                for j in range(nx):
+                    a_ij = A[k, i, j]
+                    if a_ij == 0.0:
+                        continue
+                    src = T[k - 1, j]
+                    for col in range(prev):
+                        row[col] += a_ij * src[col]
+                row[0] += c[k, i]
         for i in range(nx):
             for j in range(nu):
                 T[k, i, L - nu + j] = B[k, i, j]
@@ -173,6 +179,7 @@ def condensed_kernel(
     Q = np.empty((nx, nx))
     g = np.empty(nx)
     SB = np.empty((nx, nu))
+    HB = np.empty((nu, nU))
     tmp = np.empty((nx, nx))
     for k in range(N - 1, -1, -1):
         for i in range(nx):
@@ -209,16 +216,21 @@ def condensed_kernel(
             # S <- Q + A_{k+1}^T S A_{k+1};  s <- Q F_k + g + A_{k+1}^T s
             for i in range(nx):
                 for j in range(nx):
-                    acc = 0.0
-                    for m in range(nx):
-                        acc += S[i, m] * A[k + 1, m, j]
-                    tmp[i, j] = acc
+                    tmp[i, j] = 0.0
+                for m in range(nx):
+                    s_im = S[i, m]
+                    for j in range(nx):
+                        tmp[i, j] += s_im * A[k + 1, m, j]
             for i in range(nx):
                 for j in range(nx):
-                    acc = Q[i, j]
-                    for m in range(nx):
-                        acc += A[k + 1, m, i] * tmp[m, j]
-                    S[i, j] = acc
+                    S[i, j] = Q[i, j]
+            for m in range(nx):
+                for i in range(nx):
+                    a_mi = A[k + 1, m, i]
+                    if a_mi == 0.0:
+                        continue
+                    for j in range(nx):
+                        S[i, j] += a_mi * tmp[m, j]
             for i in range(nx):
                 acc = g[i]
                 for j in range(nx):
@@ -234,14 +246,21 @@ def condensed_kernel(
                     acc += S[i, m] * B[k, m, b]
                 SB[i, b] = acc
         cj = nu * k
-        for col in range(nu * (k + 1)):
-            for b in range(nu):
-                acc = 0.0
-                for m in range(nx):
-                    acc += T[k, m, 1 + col] * SB[m, b]
-                v = 2.0 * acc
+        width = nu * (k + 1)
+        for b in range(nu):
+            block = HB[b]
+            for col in range(width):
+                block[col] = 0.0
+            for m in range(nx):
+                sb = 2.0 * SB[m, b]
+                src = T[k, m]
+                for col in range(width):
+                    block[col] += src[1 + col] * sb
+            prow = P[cj + b]
+            for col in range(width):
+                v = block[col]
+                prow[col] = v
                 P[col, cj + b] = v
-                P[cj + b, col] = v
         for b in range(nu):
             acc = 0.0
             for m in range(nx):
@@ -249,17 +268,21 @@ def condensed_kernel(
             q[cj + b] = 2.0 * acc
     for a in range(nU):
         P[a, a] += input_diag
-    # DAQP's soft-row form: the input block of P, the input columns of the rows, their h
-    if H_soft.shape[0] == nU:
-        for a in range(nU):
-            for b in range(nU):
-                H_soft[a, b] = P[a, b]
-    # one finiteness test of everything written: a NaN or inf makes the sum non-finite
+    # one finiteness test of everything written (a NaN or inf makes the sum non-finite),
+    # in the same pass as the copy into DAQP's soft-row form (the input block of P)
     total = const
     for a in range(nU):
         total += q[a]
-        for b in range(nU):
-            total += P[a, b]
+    if H_soft.shape[0] == nU:
+        for a in range(nU):
+            for b in range(nU):
+                v = P[a, b]
+                H_soft[a, b] = v
+                total += v
+    else:
+        for a in range(nU):
+            for b in range(nU):
+                total += P[a, b]
     if with_rows:
         finite = rows_kernel(T, G, h, nu, G_rows, h_rows, A_soft, b_soft)
     else:  # the rows' numbers enter through G and h, tested when they are read

@@ -99,7 +99,7 @@ def test_vector_and_array_shapes() -> None:
 
 @pytest.mark.parametrize("shape", [(7,), (3, 4), (2, 3, 2)])
 def test_array_accepts_and_refuses_as_numpy_reductions_say(shape) -> None:
-    """The one-pass compiled check against numpy's isfinite/min/max, on F-ordered input too."""
+    """The check by min and max against numpy's isfinite and bounds, on F-ordered input too."""
     rng = np.random.default_rng(len(shape))
     bound = BOUNDS["velocity"]
     for trial in range(200):

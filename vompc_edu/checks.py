@@ -27,7 +27,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numba import njit
 
 __all__ = [
     "BOUNDS",
@@ -408,30 +407,17 @@ def array(
             + ")"
         )
         raise InputError(field, f"must have shape {want}, got {result.shape}", source)
-    finite, low, high = _finite_range(result.ravel())
-    if not finite:
+    if not result.size:
+        return result
+    # NaN propagates through min and max, and an infinity is one of them: two reductions
+    # decide both the finiteness and the range
+    low, high = float(result.min()), float(result.max())
+    if not (math.isfinite(low) and math.isfinite(high)):
         raise InputError(field, "must be finite", source)
     limits = _bound(bound)
-    if limits is not None and result.size and (low < limits.low or high > limits.high):
+    if limits is not None and (low < limits.low or high > limits.high):
         raise InputError(field, f"must be {limits.describe()} element-wise", source)
     return result
-
-
-@njit(cache=True)
-def _finite_range(values: np.ndarray) -> tuple[bool, float, float]:
-    """`(every value finite, smallest, largest)` of a flat array, in one pass.
-
-    One compiled pass instead of four numpy reductions: `array` checks every step's
-    state and horizon times, where the reductions' call overhead outweighed the work.
-    """
-    low = math.inf
-    high = -math.inf
-    for x in values:
-        if not math.isfinite(x):
-            return False, low, high
-        low = min(low, x)
-        high = max(high, x)
-    return True, low, high
 
 
 # ---------------------------------------------------------------------------------------------

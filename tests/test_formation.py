@@ -182,6 +182,43 @@ def smooth_times(path, t):
 
 
 @pytest.mark.parametrize("path", PATHS, ids=IDS)
+def test_unchecked_reference_equals_the_checked_position_and_velocity(path):
+    """`reference_into` (the controller's per-step call) against `position`/`velocity`."""
+    times = np.random.default_rng(3).uniform(-10.0, 80.0, size=(4, 5))
+    out = np.full((4, 5, 4), np.nan)
+    path.reference_into(times, out)
+    np.testing.assert_array_equal(out[..., :2], path.position(times))
+    np.testing.assert_array_equal(out[..., 2:], path.velocity(times))
+
+
+def test_a_path_defined_elsewhere_gets_reference_into_from_its_own_methods():
+    class Parabola(LeaderPath):
+        kind = "parabola"
+        parameters = ()
+
+        def params(self):
+            return {}
+
+        def position(self, t):
+            t = np.asarray(t, dtype=float)
+            return np.stack([t, t * t], axis=-1)
+
+        def velocity(self, t):
+            t = np.asarray(t, dtype=float)
+            return np.stack([np.ones_like(t), 2.0 * t], axis=-1)
+
+        def max_speed(self):
+            return math.inf
+
+        def describe(self):
+            return "parabola"
+
+    out = np.empty((3, 4))
+    Parabola().reference_into(np.array([0.0, 1.0, 2.0]), out)
+    np.testing.assert_array_equal(out, [[0, 0, 1, 0], [1, 1, 1, 2], [2, 4, 1, 4]])
+
+
+@pytest.mark.parametrize("path", PATHS, ids=IDS)
 def test_velocity_is_the_derivative_of_position(path):
     t = smooth_times(path, np.linspace(0.0, 90.0, 397))
     h = 1e-5

@@ -281,6 +281,22 @@ class LeaderPath(ABC):
     def velocity(self, t: Any) -> np.ndarray:
         r"""Leader velocity $v_r(t) = \dot p_r(t)$ [m/s], shape ``t.shape + (2,)``."""
 
+    def reference_into(self, times: np.ndarray, out: np.ndarray) -> None:
+        """Write $p_r$ [m] and $v_r$ [m/s] at `times` [s] into `out (..., 4)`, unchecked.
+
+        For a caller that has checked `times` (finite floats within the time bounds), as
+        the controller has for its horizon at every step; `position` and `velocity` check
+        their argument first.
+        """
+        out[..., :2] = self._position_at(times)
+        out[..., 2:] = self._velocity_at(times)
+
+    def _position_at(self, times: np.ndarray) -> np.ndarray:
+        return self.position(times)
+
+    def _velocity_at(self, times: np.ndarray) -> np.ndarray:
+        return self.velocity(times)
+
     @abstractmethod
     def max_speed(self) -> float:
         r"""Largest leader speed $\max_t \|v_r(t)\|$ [m/s]."""
@@ -346,11 +362,15 @@ class LinePath(LeaderPath):
         return {"start": self.start, "velocity": self.mean_velocity}
 
     def position(self, t: Any) -> np.ndarray:  # noqa: D102
-        times = _times(t)
-        return self.start + times[..., None] * self.mean_velocity
+        return self._position_at(_times(t))
 
     def velocity(self, t: Any) -> np.ndarray:  # noqa: D102
-        times = _times(t)
+        return self._velocity_at(_times(t))
+
+    def _position_at(self, times: np.ndarray) -> np.ndarray:
+        return self.start + times[..., None] * self.mean_velocity
+
+    def _velocity_at(self, times: np.ndarray) -> np.ndarray:
         velocity = np.empty((*times.shape, 2))
         velocity[...] = self.mean_velocity
         return velocity
@@ -429,15 +449,18 @@ class CirclePath(LeaderPath):
         sign = -1.0 if self.clockwise else 1.0
         return sign * self.speed / self.radius
 
-    def _angle(self, t: Any) -> np.ndarray:
-        return self.phase + self.angular_rate * _times(t)
-
     def position(self, t: Any) -> np.ndarray:  # noqa: D102
-        theta = self._angle(t)
-        return self.center + self.radius * np.stack([np.cos(theta), np.sin(theta)], axis=-1)
+        return self._position_at(_times(t))
 
     def velocity(self, t: Any) -> np.ndarray:  # noqa: D102
-        theta = self._angle(t)
+        return self._velocity_at(_times(t))
+
+    def _position_at(self, times: np.ndarray) -> np.ndarray:
+        theta = self.phase + self.angular_rate * times
+        return self.center + self.radius * np.stack([np.cos(theta), np.sin(theta)], axis=-1)
+
+    def _velocity_at(self, times: np.ndarray) -> np.ndarray:
+        theta = self.phase + self.angular_rate * times
         rate = self.angular_rate * self.radius
         return rate * np.stack([-np.sin(theta), np.cos(theta)], axis=-1)
 
@@ -509,13 +532,17 @@ class SinePath(LeaderPath):
         return speed, normal, 2.0 * math.pi / self.wavelength
 
     def position(self, t: Any) -> np.ndarray:  # noqa: D102
-        times = _times(t)
+        return self._position_at(_times(t))
+
+    def velocity(self, t: Any) -> np.ndarray:  # noqa: D102
+        return self._velocity_at(_times(t))
+
+    def _position_at(self, times: np.ndarray) -> np.ndarray:
         speed, normal, k = self._frame()
         lateral = self.amplitude * np.sin(k * speed * times)
         return self.start + times[..., None] * self.mean_velocity + lateral[..., None] * normal
 
-    def velocity(self, t: Any) -> np.ndarray:  # noqa: D102
-        times = _times(t)
+    def _velocity_at(self, times: np.ndarray) -> np.ndarray:
         speed, normal, k = self._frame()
         lateral_rate = self.amplitude * k * speed * np.cos(k * speed * times)
         return self.mean_velocity + lateral_rate[..., None] * normal
@@ -607,9 +634,9 @@ class WaypointPath(LeaderPath):
         """Polyline length $L$ [m] (one lap when looping)."""
         return float(self._cumulative[-1])
 
-    def _arc(self, t: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Arc length, segment index and a 'moving' mask for times `t`."""
-        ell = self.speed * _times(t)
+    def _arc(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Arc length, segment index and a 'moving' mask for checked `times`."""
+        ell = self.speed * times
         if self.loop:
             ell = np.mod(ell, self.length)
             moving = np.ones(ell.shape, dtype=bool)
@@ -621,12 +648,18 @@ class WaypointPath(LeaderPath):
         return ell, seg, moving
 
     def position(self, t: Any) -> np.ndarray:  # noqa: D102
-        ell, seg, _ = self._arc(t)
+        return self._position_at(_times(t))
+
+    def velocity(self, t: Any) -> np.ndarray:  # noqa: D102
+        return self._velocity_at(_times(t))
+
+    def _position_at(self, times: np.ndarray) -> np.ndarray:
+        ell, seg, _ = self._arc(times)
         along = ell - self._cumulative[seg]
         return self._vertices[seg] + along[..., None] * self._directions[seg]
 
-    def velocity(self, t: Any) -> np.ndarray:  # noqa: D102
-        _, seg, moving = self._arc(t)
+    def _velocity_at(self, times: np.ndarray) -> np.ndarray:
+        _, seg, moving = self._arc(times)
         return np.where(moving[..., None], self.speed * self._directions[seg], 0.0)
 
     def max_speed(self) -> float:  # noqa: D102

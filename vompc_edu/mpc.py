@@ -30,6 +30,7 @@ from numba import njit
 from vompc_edu import checks
 from vompc_edu.backends import QPSolution, QPSolver, available_solvers, make_solver
 from vompc_edu.checks import InputError
+from vompc_edu.formation import LeaderPath
 from vompc_edu.plans import (
     FALLBACK_KINDS,
     HalfPlaneRows,
@@ -362,9 +363,12 @@ class VOMPCController:
         reference, targets = buf["reference"], buf["targets"]
         if references:
             times = t + dt * buf["steps"]
-            reference[:, :2] = self.leader.position(times)
+            if isinstance(self.leader, LeaderPath):  # t and dt are checked: no second check
+                self.leader.reference_into(times, reference)
+            else:
+                reference[:, :2] = self.leader.position(times)
+                reference[:, 2:] = self.leader.velocity(times)
             reference[:, :2] += self.offset
-            reference[:, 2:] = self.leader.velocity(times)
             if self.neighbours:
                 if team is None:
                     raise ValueError("a controller with neighbours needs the team's predictions")

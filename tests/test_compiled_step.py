@@ -273,6 +273,30 @@ def test_daqp_working_set_solve_is_the_full_soft_solve(recorded, margin):
         assert max(rounds) == 1
 
 
+def test_the_unconstrained_shortcut_is_the_full_soft_solve_where_it_fires(recorded):
+    """Where the unit returns the unconstrained optimum (no DAQP call) it equals DAQP
+    given every row; it fires on some recorded stages and not on others."""
+    from vompc_edu.backends import make_solver
+
+    fired = skipped = 0
+    for c, x0, t, obstacles, team, _ in recorded:
+        stage = c.build_stage(x0, t, obstacles, team)
+        unit = make_solver("direct", "daqp", c.structure)
+        sol = unit.solve(stage)
+        assert sol.found
+        x, s = _full_soft_solve(c.structure, unit.assembler)
+        np.testing.assert_allclose(sol.U.reshape(-1), x, atol=1e-9)
+        np.testing.assert_allclose(sol.s, s, atol=1e-9)
+        if unit.last_rounds == 0:
+            fired += 1
+            assert sol.iterations == 0
+            assert np.all(sol.s == 0.0)
+        else:
+            skipped += 1
+    assert fired > 0
+    assert skipped > 0
+
+
 def test_daqp_starts_a_step_cold_and_continues_an_iteration_warm(recorded):
     """A new step's solve repeats the cold solve's iterations exactly; the same stage
     continued (`continued=True`) starts from the last active set and needs fewer, with

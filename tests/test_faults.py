@@ -382,6 +382,8 @@ def test_daqp_gets_what_remains_as_its_own_time_limit(clock):
     c = sim.controllers[0]
     stage = c.build_stage(sim.states[0], 0.0, sim.obstacles)
     unit = make_solver("direct", "daqp", c.structure)
+    # this stage's unconstrained optimum holds every row: DAQP would not be called at all
+    unit._unconstrained = lambda *args: None
     assert unit.solve(stage, budget=0.5).found  # the fake clock stands still meanwhile
     assert unit._model.settings["time_limit"] == pytest.approx(0.5)
     assert unit.solve(stage, budget=0.25).found  # the persistent model, updated

@@ -13,6 +13,7 @@ from vompc_edu.backends.kernels import (
     join_violated,
     screen_rows,
     store_sense,
+    strictly_inside,
 )
 from vompc_edu.qp import CondensedAssembler, QPStructure, QuadraticProgram, StageData
 
@@ -87,6 +88,12 @@ class DaqpDirect(QPSolver):
     working-set size (in multiples of `WORKING_CHUNK`). The first solve of a step starts
     cold; a later iteration of the same step (`solve(..., continued=True)`) and every
     later round start from the last active set.
+
+    Before DAQP, when the reference point holds every bound and row and there is no
+    active set to continue from, the unit tries the unconstrained optimum
+    $u^* = -H^{-1} f$ (LAPACK's Cholesky): if it too holds every bound and row, it is the
+    QP's optimum with zero slack (`_unconstrained`), and DAQP's factorisation and row
+    transformation are skipped (`daqp.Model.update` does not test this itself).
     """
 
     backend, name, form, module = "direct", "daqp", "condensed", "daqp"
@@ -108,7 +115,8 @@ class DaqpDirect(QPSolver):
         self._last_qp: QuadraticProgram | None = None
         self.screen_margin = SCREEN_MARGIN
         self.last_rounds = 0
-        """Working-set solves of the last solve (1: the first working set held)."""
+        """Working-set solves of the last solve (1: the first working set held; 0: the
+        unconstrained optimum held every bound and row, DAQP was not called)."""
         self.last_working = 0
         """Rows in the last working set."""
 
@@ -214,7 +222,18 @@ class DaqpDirect(QPSolver):
         res = np.empty(m)
         residuals(x_ref, res)
         working = np.empty(m, dtype=np.bool_)
-        screen_rows(res, self._sense, nU, self.screen_margin, working)
+        violated = screen_rows(res, self._sense, nU, self.screen_margin, working)
+        # a reference point inside every bound and row, with no active set to continue
+        # from, is the common case of a closed loop away from obstacles (79 % of scenario
+        # 2's solves end after one DAQP iteration): try the unconstrained optimum first
+        if not violated and not self._sense.any() and strictly_inside(x_ref, bupper, blower):
+            x = self._unconstrained(H, f, bupper, blower, residuals, res)
+            if x is not None:
+                self._x = x.copy()
+                self.last_rounds = self.last_working = 0
+                z = np.zeros(qp.n)
+                z[:nU] = x
+                return z, "solved", 0
         rounds = total_iterations = 0
         cold = False
         while True:
@@ -267,6 +286,30 @@ class DaqpDirect(QPSolver):
         z[:nU] = x
         np.maximum(res, 0.0, out=z[nU:])
         return z, "solved", total_iterations
+
+    def _unconstrained(self, H, f, bupper, blower, residuals, res) -> np.ndarray | None:
+        r"""$u^* = -H^{-1} f$ if it holds every bound and row, else None.
+
+        A soft row's penalty is zero where the row holds and never negative, so an
+        unconstrained minimiser of the smooth part that holds every bound and row is the
+        QP's optimum, with zero slack.
+        """
+        from scipy.linalg.lapack import dpotrf, dpotrs
+
+        factor, info = dpotrf(H, lower=0, clean=0, overwrite_a=0)
+        if info != 0:
+            return None
+        x, info = dpotrs(factor, f)
+        if info != 0:
+            return None
+        np.negative(x, out=x)
+        nU = x.size
+        if not strictly_inside(x, bupper[:nU], blower[:nU]):
+            return None
+        residuals(x, res)
+        if not res.max(initial=-np.inf) <= 0.0:
+            return None
+        return x
 
     def _solve_full(self, qp, opts: dict):
         import daqp

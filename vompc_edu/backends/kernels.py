@@ -55,14 +55,30 @@ def store_sense(sense_all, idx, lam, nU) -> None:
 
 
 @njit(cache=True)
-def screen_rows(res, sense_all, nU, margin, working) -> None:
+def screen_rows(res, sense_all, nU, margin, working) -> int:
     """The first working set of the rows with residuals `res` at the reference point.
 
     A row joins `working` when it is within `margin` of binding (`res > -margin`) or
-    starts active in the warm start `sense_all` (bit 1).
+    starts active in the warm start `sense_all` (bit 1). Returns how many rows the
+    reference point violates (`res > 0`).
     """
+    violated = 0
     for r in range(res.shape[0]):
         working[r] = res[r] > -margin or (sense_all[nU + r] & 1) != 0
+        if res[r] > 0.0:
+            violated += 1
+    return violated
+
+
+@njit(cache=True)
+def strictly_inside(x, bupper, blower) -> bool:
+    """Whether every `x[i]` is off its bounds `blower[i] < x[i] < bupper[i]` (by 1e-9 relative)."""
+    for i in range(x.shape[0]):
+        if x[i] >= bupper[i] - 1e-9 * (1.0 + abs(bupper[i])):
+            return False
+        if x[i] <= blower[i] + 1e-9 * (1.0 + abs(blower[i])):
+            return False
+    return True
 
 
 @njit(cache=True)

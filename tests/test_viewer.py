@@ -741,7 +741,7 @@ def test_play_advances_one_period_per_dt_over_speed_of_wall_time(app):
 
 
 def test_failed_solve_shows_its_fallback_in_the_readouts(app):
-    def fail(stage):
+    def fail(stage, budget=None, *, continued=False):
         return QPSolution(
             found=False, status="error: forced", solver="x", backend="direct", form="sparse"
         )
@@ -923,10 +923,10 @@ def _hold_solver(app, robot: int = 0):
     unit = app.sim.controllers[robot].solver
     original = unit.solve
 
-    def held(stage, **budget):
+    def held(stage, budget=None, *, continued=False):
         entered.set()
         assert gate.wait(30.0), "the test never released the solver"
-        return original(stage, **budget)
+        return original(stage, budget, continued=continued)
 
     unit.solve = held
     return gate, entered

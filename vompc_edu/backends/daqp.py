@@ -229,7 +229,7 @@ class DaqpDirect(QPSolver):
         if not violated and not self._sense.any() and strictly_inside(x_ref, bupper, blower):
             x = self._unconstrained(H, f, bupper, blower, residuals, res)
             if x is not None:
-                self._x = x.copy()
+                self._x = x  # dpotrs's own array, not kept elsewhere
                 self.last_rounds = self.last_working = 0
                 z = np.zeros(qp.n)
                 z[:nU] = x
@@ -303,8 +303,7 @@ class DaqpDirect(QPSolver):
         if info != 0:
             return None
         np.negative(x, out=x)
-        nU = x.size
-        if not strictly_inside(x, bupper[:nU], blower[:nU]):
+        if not strictly_inside(x, bupper, blower):  # the first x.size entries: the inputs'
             return None
         residuals(x, res)
         if not res.max(initial=-np.inf) <= 0.0:

@@ -97,9 +97,13 @@ def test_vector_and_array_shapes() -> None:
         checks.array([2 * checks.MAX_MAGNITUDE], "X", (1,))
 
 
-@pytest.mark.parametrize("shape", [(7,), (3, 4), (2, 3, 2)])
+@pytest.mark.parametrize("shape", [(7,), (3, 4), (2, 3, 2), (5, 6), (40,)])
 def test_array_accepts_and_refuses_as_numpy_reductions_say(shape) -> None:
-    """The check by min and max against numpy's isfinite and bounds, on F-ordered input too."""
+    """The check against numpy's isfinite and bounds, on F-ordered input too.
+
+    Small arrays (`SMALL_ARRAY`) are checked on Python floats, larger ones by min and max.
+    """
+    assert 7 <= checks.SMALL_ARRAY < 30  # the shapes exercise both paths
     rng = np.random.default_rng(len(shape))
     bound = BOUNDS["velocity"]
     for trial in range(200):

@@ -253,6 +253,7 @@ def test_daqp_working_set_solve_is_the_full_soft_solve(recorded, margin):
     from vompc_edu.backends import make_solver
 
     rounds = []
+    kept_factor = 0
     for c, x0, t, obstacles, team, _ in recorded:
         stage = c.build_stage(x0, t, obstacles, team)
         unit = make_solver("direct", "daqp", c.structure)
@@ -261,14 +262,17 @@ def test_daqp_working_set_solve_is_the_full_soft_solve(recorded, margin):
             sol = unit.solve(stage)
             assert sol.found
             rounds.append(unit.last_rounds)
+            assert min(unit.last_rounds, 1) <= unit.last_factorisations <= unit.last_rounds
+            kept_factor += unit.last_rounds - unit.last_factorisations
             x, s = _full_soft_solve(c.structure, unit.assembler)
             np.testing.assert_allclose(sol.U.reshape(-1), x, atol=1e-9)
             np.testing.assert_allclose(sol.s, s, atol=1e-9)
             assert sol.objective == pytest.approx(
                 unit.last_qp.objective(np.concatenate([x, s])), rel=1e-9, abs=1e-9
             )
-    if margin == -np.inf:  # the empty first working set: some rows had to join
-        assert max(rounds) > 1
+    if margin == -np.inf:  # the empty first working set: some rows had to join,
+        assert max(rounds) > 1  # some within the model's slots (H factorised once)
+        assert kept_factor > 0
     if margin == np.inf:
         assert max(rounds) == 1
 

@@ -171,6 +171,8 @@ BOUNDS: Mapping[str, Bound] = {
 }
 """Every bound of the package, by the kind of quantity it limits."""
 
+SMALL_ARRAY = 16
+"""Arrays up to this many entries are checked on Python floats (`array`)."""
 MAX_NAME_LENGTH = 100
 """Longest accepted name (scenario, robot, variant) [characters]."""
 MAX_TEXT_LENGTH = 500
@@ -409,11 +411,18 @@ def array(
         raise InputError(field, f"must have shape {want}, got {result.shape}", source)
     if not result.size:
         return result
-    # NaN propagates through min and max, and an infinity is one of them: two reductions
-    # decide both the finiteness and the range
-    low, high = float(result.min()), float(result.max())
-    if not (math.isfinite(low) and math.isfinite(high)):
-        raise InputError(field, "must be finite", source)
+    if result.size <= SMALL_ARRAY:
+        # a state or a point: Python floats cost less than numpy's reductions
+        values = result.ravel().tolist()
+        if not all(map(math.isfinite, values)):
+            raise InputError(field, "must be finite", source)
+        low, high = min(values), max(values)
+    else:
+        # NaN propagates through min and max, and an infinity is one of them: two
+        # reductions decide both the finiteness and the range
+        low, high = float(result.min()), float(result.max())
+        if not (math.isfinite(low) and math.isfinite(high)):
+            raise InputError(field, "must be finite", source)
     limits = _bound(bound)
     if limits is not None and (low < limits.low or high > limits.high):
         raise InputError(field, f"must be {limits.describe()} element-wise", source)

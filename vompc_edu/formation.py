@@ -367,6 +367,12 @@ class LinePath(LeaderPath):
     def velocity(self, t: Any) -> np.ndarray:  # noqa: D102
         return self._velocity_at(_times(t))
 
+    def reference_into(self, times: np.ndarray, out: np.ndarray) -> None:  # noqa: D102
+        # in place: the controller calls this at every step
+        np.multiply(times[..., None], self.mean_velocity, out=out[..., :2])
+        out[..., :2] += self.start
+        out[..., 2:] = self.mean_velocity
+
     def _position_at(self, times: np.ndarray) -> np.ndarray:
         return self.start + times[..., None] * self.mean_velocity
 

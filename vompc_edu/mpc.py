@@ -315,7 +315,7 @@ class VOMPCController:
     def _buffers(self) -> dict[str, np.ndarray]:
         """Per-structure work arrays of the stage (reused from step to step)."""
         st = self.structure
-        key = (st.horizon, st.slots, len(self.neighbours))
+        key = (st.horizon, st.slots, len(self.neighbours), self.settings.dt)
         if getattr(self, "_buffer_key", None) != key:
             N, nx, nu, M = st.horizon, st.nx, st.nu, st.slots
             self._buffer = {
@@ -329,10 +329,12 @@ class VOMPCController:
                 "targets": np.zeros((N, len(self.neighbours), 2)),
                 "G": np.zeros((N, M, nx)),
                 "h": np.ones((N, M)),
-                "steps": np.arange(1, N + 1, dtype=float),
+                "times_ahead": self.settings.dt * np.arange(1, N + 1, dtype=float),
             }
             self._rows_used = 0
             """Half-plane sources written into the buffers' `G`, `h` at the last stage."""
+            self._linearised = tuple(self._buffer[k] for k in ("x_next", "A", "B", "c", "C", "e"))
+            """The outputs of `RobotModel.linearise_into`, in its order."""
             self._buffer_key = key
         return self._buffer
 
@@ -358,11 +360,12 @@ class VOMPCController:
         buf = self._buffers()
         Xg = np.ascontiguousarray(Xg, dtype=np.float64)
         Ug = np.ascontiguousarray(Ug, dtype=np.float64)
-        x_next, A, B, c, C, e = (buf[k] for k in ("x_next", "A", "B", "c", "C", "e"))
-        model.linearise_into(Xg, Ug, dt, self.substeps or model.substeps, (x_next, A, B, c, C, e))
+        linearised = self._linearised
+        x_next, A, B, c, C, e = linearised
+        model.linearise_into(Xg, Ug, dt, self.substeps or model.substeps, linearised)
         reference, targets = buf["reference"], buf["targets"]
         if references:
-            times = t + dt * buf["steps"]
+            times = buf["times_ahead"] + t  # t + k dt, k = 1..N
             if isinstance(self.leader, LeaderPath):  # t and dt are checked: no second check
                 self.leader.reference_into(times, reference)
             else:
@@ -372,8 +375,8 @@ class VOMPCController:
             if self.neighbours:
                 if team is None:
                     raise ValueError("a controller with neighbours needs the team's predictions")
-                targets[:] = team.positions[self._neighbour_index, 1:].transpose(1, 0, 2)
-                targets += self._formation_shift
+                ahead = team.positions[self._neighbour_index, 1:].transpose(1, 0, 2)
+                np.add(ahead, self._formation_shift, out=targets)
         G, h = buf["G"], buf["h"]
         t_vo = time.perf_counter()
         if rows is None:
@@ -437,12 +440,13 @@ class VOMPCController:
         `inside`, `v_rel`, `p_rel`, `radius (M,)` and `sources`
         (`vompc_edu.rows.oca_rows_along`, one compiled call).
         """
-        Xg = np.asarray(guess, dtype=float)
+        Xg = np.ascontiguousarray(guess, dtype=np.float64)
         s = self.settings
         src = self._row_sources(obstacles, team)
         if not src.count:
             return None
-        v_a = self.model.world_velocity(Xg, check=False)
+        v_a = np.empty((Xg.shape[0], 2))
+        self.model.world_velocity_into(Xg, v_a)
         return oca_rows_along(
             Xg[:, :2],
             v_a,
@@ -475,7 +479,7 @@ class VOMPCController:
     # ---------------------------------------------------------------------- solve
 
     def _ensure_slots(self, obstacles: Obstacles, team: TeamPlan | None) -> None:
-        need = len(self._sources(obstacles, team))
+        need = self._row_sources(obstacles, team).count
         if need > self.structure.slots:
             self._build(need)
 
@@ -827,8 +831,10 @@ class VOMPCController:
         if rows is None:
             return HalfPlaneRows.empty(N)
         used = rows["normals"].shape[1]
-        w = self.model.world_velocity(X[1:], check=False)
-        violation = np.einsum("kmi,ki->km", rows["normals"], w) - rows["offsets"]
+        w = np.empty((N, 2))
+        self.model.world_velocity_into(X[1:], w)
+        violation = np.matmul(rows["normals"], w[:, :, None]).reshape(N, used)
+        violation -= rows["offsets"]
         return HalfPlaneRows(
             normals=rows["normals"],
             offsets=rows["offsets"],

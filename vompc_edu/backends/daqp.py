@@ -85,9 +85,11 @@ class DaqpDirect(QPSolver):
     problem is solved again (finitely often: $W$ only grows). The rows outside $W$ are
     never formed on the inputs: their residuals come from the predicted states,
     $G_{k} x_{k+1} - h_k$ (`CondensedAssembler.row_residuals`). DAQP models persist per
-    working-set size (in multiples of `WORKING_CHUNK`). The first solve of a step starts
-    cold; a later iteration of the same step (`solve(..., continued=True)`) and every
-    later round start from the last active set.
+    working-set size (in multiples of `WORKING_CHUNK`); a later round whose working set
+    fits the same model updates only the rows, keeping DAQP's factor of $H$ (with 60
+    inputs and 48 rows, the factorisation is 35 of an update's 63 us). The first solve
+    of a step starts cold; a later iteration of the same step
+    (`solve(..., continued=True)`) and every later round start from the last active set.
 
     Before DAQP, when the reference point holds every bound and row and there is no
     active set to continue from, the unit tries the unconstrained optimum
@@ -119,6 +121,9 @@ class DaqpDirect(QPSolver):
         unconstrained optimum held every bound and row, DAQP was not called)."""
         self.last_working = 0
         """Rows in the last working set."""
+        self.last_factorisations = 0
+        """Rounds of the last solve whose DAQP model factorised H (a later round whose
+        working set fits the same model keeps its factor)."""
 
     @property
     def last_qp(self) -> QuadraticProgram | None:
@@ -230,21 +235,31 @@ class DaqpDirect(QPSolver):
             x = self._unconstrained(H, f, bupper, blower, residuals, res)
             if x is not None:
                 self._x = x  # dpotrs's own array, not kept elsewhere
-                self.last_rounds = self.last_working = 0
+                self.last_rounds = self.last_working = self.last_factorisations = 0
                 z = np.zeros(qp.n)
                 z[:nU] = x
                 return z, "solved", 0
         rounds = total_iterations = 0
         cold = False
+        factored = None  # the model holding this solve's H and f
+        factorisations = 0
         while True:
             rounds += 1
-            idx = np.flatnonzero(working)
+            idx = working.nonzero()[0]
             n_w = idx.size
             entry = self._model_for(-(-max(n_w, 1) // WORKING_CHUNK) * WORKING_CHUNK)
             model, Aw, bu, bl, sense = entry[:5]
             rows(idx, Aw[:n_w], bu[nU : nU + n_w])
             fill_working(bupper, blower, self._sense, idx, Aw, bu, bl, sense)
-            model.update(H=H, f=f, A=Aw, bupper=bu, blower=bl, sense=sense)
+            if model is factored:
+                # rows joined within the model's slots: its factor of H and its f hold,
+                # only the rows are transformed again (DAQP's Cholesky of H is most of
+                # an update)
+                model.update(A=Aw, bupper=bu, blower=bl, sense=sense)
+            else:
+                model.update(H=H, f=f, A=Aw, bupper=bu, blower=bl, sense=sense)
+                factored = model
+                factorisations += 1
             self._model = model
             if rounds > 1:
                 opts = self._options()
@@ -282,6 +297,7 @@ class DaqpDirect(QPSolver):
             store_sense(self._sense, idx, np.asarray(lam, dtype=float), nU)
         self._x = x.copy()
         self.last_rounds, self.last_working = rounds, int(n_w)
+        self.last_factorisations = factorisations
         z = np.empty(qp.n)
         z[:nU] = x
         np.maximum(res, 0.0, out=z[nU:])

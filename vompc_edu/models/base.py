@@ -182,6 +182,14 @@ class RobotModel(ABC):
         self._kernels.world_velocity(x2, self._kernel_params, out, NO_MATRICES, False)
         return out.reshape(*batch, 2)
 
+    def world_velocity_into(self, X: FloatArray, out: FloatArray) -> None:
+        """Unchecked `world_velocity` of `X (m, nx)` into `out (m, 2)` [m/s], one compiled call.
+
+        Both C-contiguous float64 (the caller checked and shaped them, as the controller
+        has for its plans at every step).
+        """
+        self._kernels.world_velocity(X, self._kernel_params, out, NO_MATRICES, False)
+
     def world_velocity_jacobian(self, x: ArrayLike, *, check: bool = True) -> FloatArray:
         """Jacobian of `world_velocity` with respect to `x`, shape `(..., 2, nx)`.
 

@@ -197,7 +197,8 @@ def test_condensed_check_matches_the_dense_objective_and_residuals(per_row):
 
 @pytest.mark.parametrize("seed", range(3))
 def test_rows_left_for_later_match_the_numpy_rows(seed):
-    """`assemble(rows=False)`: residuals from the predicted states, some rows, then all."""
+    """`assemble(rows=False)`: residuals from the predicted states, some rows, then all
+    (and the Hessian, written into `soft` at once, into `P` by `fill_rows`)."""
     st, stage = _random_structure_and_stage(np.random.default_rng(70 + seed))
     slow = CondensedAssembler(st).assemble_numpy(stage)
     nU = st.n_inputs
@@ -205,7 +206,7 @@ def test_rows_left_for_later_match_the_numpy_rows(seed):
     lazy = asm.assemble(stage, rows=False)
     assert asm.rows_pending
     assert lazy.is_finite()
-    _close(lazy.P, slow.P, "P")
+    _close(asm.soft[0], slow.P[:nU, :nU], "soft Hessian")  # P's block waits for fill_rows
     _close(lazy.q, slow.q, "q")
     rng = np.random.default_rng(seed)
     G_u = slow.G[:, :nU]

@@ -98,7 +98,8 @@ class CondensedAssembler:
         The matrices are the assembler's buffers, rewritten by the next call. With
         `rows=False` the OCA rows on the inputs are left for later: `rows_of` forms some,
         `row_residuals` evaluates all of them at a point from the predicted states, and
-        `fill_rows` (or reading `G`, `h` of the returned QP) forms every one.
+        `fill_rows` forms every one; the Hessian is then written into `soft` only, and
+        `fill_rows` copies it into the input block of `P` too.
         """
         if rows:
             self._pending = None
@@ -154,11 +155,13 @@ class CondensedAssembler:
         return self._pending is not None
 
     def fill_rows(self) -> None:
-        """Form the rows the last `assemble(rows=False)` left, into `G`, `h` and `soft`."""
+        """Form what the last `assemble(rows=False)` left: the rows (`G`, `h`, `soft`), `P`."""
         if self._pending is None:
             return
         G, h = self._pending
         rows_kernel(self._T, G, h, self.structure.nu, self._G, self._h, self._A_soft, self._bu_soft)
+        nU = self.structure.n_inputs
+        self._P[:nU, :nU] = self._H_soft
         self._pending = None
 
     def row_residuals(self, U: np.ndarray, out: np.ndarray) -> None:

@@ -142,8 +142,9 @@ def condensed_kernel(
     so that the Hessian blocks are $H_{ij} = 2\, \Gamma_{j,i}^T S_j B_j$ ($i \le j$) and
     the gradient blocks $q_i = 2 B_i^T s_i$: $O(N^2 n_x n_u^2)$ instead of the
     $O(N^3 n_u^2)$ of forming $\Gamma^T Q \Gamma$. Without `with_rows` the OCA rows on the
-    inputs are not formed (`rows_kernel` forms them when asked). Returns the cost's
-    constant and whether every entry written is finite.
+    inputs are not formed (`rows_kernel` forms them when asked) and the Hessian is written
+    into `H_soft` only, not into the input block of `P`. Returns the cost's constant and
+    whether every entry written is finite.
     """
     N, nx, nu = B.shape[0], B.shape[1], B.shape[2]
     nU = N * nu
@@ -181,6 +182,7 @@ def condensed_kernel(
     SB = np.empty((nx, nu))
     HB = np.empty((nu, nU))
     tmp = np.empty((nx, nx))
+    Hm = P if with_rows else H_soft  # where the Hessian's input block is written
     for k in range(N - 1, -1, -1):
         for i in range(nx):
             for j in range(nx):
@@ -256,24 +258,24 @@ def condensed_kernel(
                 src = T[k, m]
                 for col in range(width):
                     block[col] += src[1 + col] * sb
-            prow = P[cj + b]
+            prow = Hm[cj + b]
             for col in range(width):
                 v = block[col]
                 prow[col] = v
-                P[col, cj + b] = v
+                Hm[col, cj + b] = v
         for b in range(nu):
             acc = 0.0
             for m in range(nx):
                 acc += B[k, m, b] * sv[m]
             q[cj + b] = 2.0 * acc
     for a in range(nU):
-        P[a, a] += input_diag
+        Hm[a, a] += input_diag
     # one finiteness test of everything written (a NaN or inf makes the sum non-finite),
     # in the same pass as the copy into DAQP's soft-row form (the input block of P)
     total = const
     for a in range(nU):
         total += q[a]
-    if H_soft.shape[0] == nU:
+    if with_rows and H_soft.shape[0] == nU:
         for a in range(nU):
             for b in range(nU):
                 v = P[a, b]
@@ -282,7 +284,7 @@ def condensed_kernel(
     else:
         for a in range(nU):
             for b in range(nU):
-                total += P[a, b]
+                total += Hm[a, b]
     if with_rows:
         finite = rows_kernel(T, G, h, nu, G_rows, h_rows, A_soft, b_soft)
     else:  # the rows' numbers enter through G and h, tested when they are read

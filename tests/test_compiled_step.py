@@ -175,6 +175,19 @@ def test_kernels_match_their_oracles_on_recorded_stages(recorded):
             _close(X1, X2)
 
 
+def test_row_violation_matches_numpy_on_recorded_rows(recorded):
+    """The rows' violation on a plan's world velocities, kernel against einsum."""
+    from vompc_edu.rows import row_violation, row_violation_numpy
+
+    rng = np.random.default_rng(5)
+    for c, x0, t, obstacles, team, _ in recorded:
+        rows = c.oca_rows_along(c._initial_guess(x0, t)[0], obstacles, team)
+        for scale in (0.0, 0.5, 3.0):
+            w = scale * rng.normal(size=(c.settings.horizon, 2))
+            want = row_violation_numpy(rows["normals"], rows["offsets"], w)
+            _close(row_violation(rows["normals"], rows["offsets"], w), want)
+
+
 @pytest.mark.parametrize("per_row", [True, False])
 def test_condensed_check_matches_the_dense_objective_and_residuals(per_row):
     from dataclasses import replace

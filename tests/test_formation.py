@@ -183,12 +183,14 @@ def smooth_times(path, t):
 
 @pytest.mark.parametrize("path", PATHS, ids=IDS)
 def test_unchecked_reference_equals_the_checked_position_and_velocity(path):
-    """`reference_into` (the controller's per-step call) against `position`/`velocity`."""
-    times = np.random.default_rng(3).uniform(-10.0, 80.0, size=(4, 5))
-    out = np.full((4, 5, 4), np.nan)
-    path.reference_into(times, out)
-    np.testing.assert_array_equal(out[..., :2], path.position(times))
-    np.testing.assert_array_equal(out[..., 2:], path.velocity(times))
+    """`reference_into` (the controller's per-step call) against `position`/`velocity`,
+    on a horizon's times (1-D, a compiled kernel for some paths) and on a grid."""
+    for shape in [(20,), (4, 5)]:
+        times = np.random.default_rng(3).uniform(-10.0, 80.0, size=shape)
+        out = np.full((*shape, 4), np.nan)
+        path.reference_into(times, out)
+        np.testing.assert_array_equal(out[..., :2], path.position(times))
+        np.testing.assert_array_equal(out[..., 2:], path.velocity(times))
 
 
 def test_a_path_defined_elsewhere_gets_reference_into_from_its_own_methods():

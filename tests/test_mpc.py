@@ -196,6 +196,23 @@ def test_after_a_period_the_shifted_guess_is_the_shifted_plan(asr):
     assert not np.allclose(stage.A, A_restart, atol=1e-6)
 
 
+@pytest.mark.parametrize("guess", ["shifted", "rollout"])
+def test_the_compiled_shift_is_numpys_shifted_plan(asr, guess):
+    """`_initial_guess` after one period: the inputs shifted (last one held), and for the
+    shifted guess the states too, exactly as numpy stacks them."""
+    c = asr_controller(asr, guess=guess)
+    x0 = asr.make_state(*X0_ASR_ARGS)
+    first = c.make_step(x0, 0.0)
+    x1 = asr.step(x0, first.input, c.settings.dt) + 1e-3
+    X, U = c._initial_guess(x1, c.settings.dt)
+    np.testing.assert_array_equal(U, np.vstack([first.inputs[1:], first.inputs[-1:]]))
+    if guess == "shifted":
+        np.testing.assert_array_equal(X, np.vstack([x1, first.states[2:]]))
+    else:
+        rolled = asr.rollout(x1, U, c.settings.dt, c.substeps)[:-1]
+        np.testing.assert_allclose(X, rolled, rtol=0, atol=1e-12)
+
+
 def test_resolving_at_the_same_time_reuses_the_same_plan(asr):
     c = asr_controller(asr)
     x0 = asr.make_state(*X0_ASR_ARGS)

@@ -26,6 +26,7 @@ from dataclasses import dataclass, fields
 from typing import Any, ClassVar
 
 import numpy as np
+from numba import njit
 
 from vompc_edu import checks
 from vompc_edu.checks import BOUNDS, Bound, InputError
@@ -88,6 +89,16 @@ def _times(t: Any) -> np.ndarray:
     if isinstance(t, bool | np.bool_):
         raise InputError("t", f"must be a number or an array of numbers, got {checks.describe(t)}")
     return checks.array(t, "t", (None,) * np.ndim(t), None)
+
+
+@njit(cache=True)
+def _line_reference_kernel(times, start, velocity, out):
+    """`out[k] = (start + times[k] velocity, velocity)` for 1-D `times` (`LinePath`)."""
+    for k in range(times.shape[0]):
+        out[k, 0] = start[0] + times[k] * velocity[0]
+        out[k, 1] = start[1] + times[k] * velocity[1]
+        out[k, 2] = velocity[0]
+        out[k, 3] = velocity[1]
 
 
 def _fmt(x: float) -> str:
@@ -368,10 +379,10 @@ class LinePath(LeaderPath):
         return self._velocity_at(_times(t))
 
     def reference_into(self, times: np.ndarray, out: np.ndarray) -> None:  # noqa: D102
-        # in place: the controller calls this at every step
-        np.multiply(times[..., None], self.mean_velocity, out=out[..., :2])
-        out[..., :2] += self.start
-        out[..., 2:] = self.mean_velocity
+        if times.ndim == 1 and out.flags.c_contiguous:  # the controller's horizon, each step
+            _line_reference_kernel(times, self.start, self.mean_velocity, out)
+            return
+        super().reference_into(times, out)
 
     def _position_at(self, times: np.ndarray) -> np.ndarray:
         return self.start + times[..., None] * self.mean_velocity

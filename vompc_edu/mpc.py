@@ -47,6 +47,7 @@ from vompc_edu.rows import (
     disc_centres,
     oca_rows_along,
     oca_stage_rows,
+    row_violation,
     separation_rows,
     settings_row_sources,
 )
@@ -67,6 +68,43 @@ LINE_SEARCH_STEPS = (1.0, 0.5, 0.25, 0.125)
 _NO_ROWS_3 = np.zeros((1, 0, 2))
 _NO_ROWS_2 = np.zeros((1, 0))
 _NO_RADII = np.zeros(0)
+_NO_TEAM = np.zeros((0, 1, 2))
+
+
+@njit(cache=True, error_model="numpy")
+def _shift_plan_kernel(plan_X, plan_U, x0, X, U, with_states):
+    """The last plan shifted by one step, into `U (N, nu)` and `X (N, nx)`.
+
+    `U = (U_1..U_{N-1}, U_{N-1})` (the last input held) and, with `with_states`,
+    `X = (x0, X_2..X_N)` from the plan's states `(N + 1, nx)`.
+    """
+    N, nu = U.shape
+    for k in range(N):
+        src = k + 1 if k + 1 < N else N - 1
+        for i in range(nu):
+            U[k, i] = plan_U[src, i]
+    if with_states:
+        for i in range(X.shape[1]):
+            X[0, i] = x0[i]
+        for k in range(1, N):
+            for i in range(X.shape[1]):
+                X[k, i] = plan_X[k + 1, i]
+
+
+@njit(cache=True, error_model="numpy")
+def _offset_and_targets_kernel(reference, offset, positions, index, shift, targets):
+    """The robot's own reference and its neighbours' targets along the horizon, in place.
+
+    `reference[k, :2] += offset` (the leader's position to the robot's slot); and, for
+    every neighbour `j` (`index[j]` in the team), `targets[k, j] = positions[index[j],
+    k + 1] + shift[0, j]` (its broadcast position plus the offset between the two slots).
+    """
+    for k in range(reference.shape[0]):
+        reference[k, 0] += offset[0]
+        reference[k, 1] += offset[1]
+        for j in range(index.shape[0]):
+            for d in range(2):
+                targets[k, j, d] = positions[index[j], k + 1, d] + shift[0, j, d]
 
 
 @njit(cache=True, error_model="numpy")
@@ -285,15 +323,14 @@ class VOMPCController:
             lag = t - self._plan_time
             if abs(lag - dt) < 1e-9 * max(1.0, abs(t)) + 1e-12:
                 U = np.empty((N, self.model.nu))
-                U[:-1] = self._plan_U[1:]
-                U[-1] = self._plan_U[-1]
-                if self.settings.guess == "rollout":
-                    X = self._rollout_guess(x0, U)
-                    if X is not None:
-                        return X, U
                 X = np.empty((N, self.model.nx))
-                X[0] = x0
-                X[1:] = self._plan_X[2:]
+                rollout = self.settings.guess == "rollout"
+                _shift_plan_kernel(self._plan_X, self._plan_U, x0, X, U, not rollout)
+                if rollout:
+                    rolled = self._rollout_guess(x0, U)
+                    if rolled is not None:
+                        return rolled, U
+                    _shift_plan_kernel(self._plan_X, self._plan_U, x0, X, U, True)
                 return X, U
             if abs(lag) < 1e-12:
                 X = self._plan_X[:N].copy()
@@ -348,12 +385,14 @@ class VOMPCController:
         team: TeamPlan | None,
         rows=None,
         references: bool = True,
+        sources: RowSources | None = None,
     ):
         """StageData of one linearisation; its arrays are work buffers (copy to keep).
 
         `rows` (from `oca_rows_along`) keeps a previous iteration's half-planes; without
         them they are built at the guess `Xg`. `references=False` keeps the references
         and formation targets of the previous call (the same step's earlier iteration).
+        `sources` are the step's `RowSources` if the caller has them.
         """
         model, s = self.model, self.settings
         dt = s.dt
@@ -371,16 +410,21 @@ class VOMPCController:
             else:
                 reference[:, :2] = self.leader.position(times)
                 reference[:, 2:] = self.leader.velocity(times)
-            reference[:, :2] += self.offset
-            if self.neighbours:
-                if team is None:
-                    raise ValueError("a controller with neighbours needs the team's predictions")
-                ahead = team.positions[self._neighbour_index, 1:].transpose(1, 0, 2)
-                np.add(ahead, self._formation_shift, out=targets)
+            if self.neighbours and team is None:
+                raise ValueError("a controller with neighbours needs the team's predictions")
+            _offset_and_targets_kernel(
+                reference,
+                self.offset,
+                team.positions if self.neighbours else _NO_TEAM,
+                self._neighbour_index,
+                self._formation_shift,
+                targets,
+            )
         G, h = buf["G"], buf["h"]
         t_vo = time.perf_counter()
+        src = self._row_sources(obstacles, team) if sources is None else sources
         if rows is None:
-            rows = self.oca_rows_along(Xg, obstacles, team)
+            rows = self._oca_rows(Xg, obstacles, team, src)
         used = 0 if rows is None else rows["normals"].shape[1]
         if used < self._rows_used:  # sources removed since the last step: inert again
             G[:, used:] = 0.0
@@ -391,7 +435,7 @@ class VOMPCController:
             # n . (w(x̄) + J (x - x̄)) <= offset  ->  (n J) x <= offset - n . e
             oca_stage_rows(rows["normals"], rows["offsets"], C, e, first, G, h)
             if first < s.horizon:
-                self._separation_rows(G, h, first, used, Xg, x_next, obstacles, team)
+                self._separation_rows(G, h, first, used, Xg, x_next, obstacles, team, src)
         self._vo_time = time.perf_counter() - t_vo
         stage = StageData(x0, A, B, c, C, e, reference, targets, G, h, Ug)
         return stage, rows
@@ -410,7 +454,7 @@ class VOMPCController:
         centres = disc_centres(obstacles, team, src, s.horizon + 1, s.dt)[1:]
         return centres, src.radius
 
-    def _separation_rows(self, G, h, first, used, Xg, x_next, obstacles, team) -> None:
+    def _separation_rows(self, G, h, first, used, Xg, x_next, obstacles, team, src) -> None:
         """Rows `first..N-1`: each source's disc linearised at the guess (`separation_rows`)."""
         s = self.settings
         separation_rows(
@@ -419,15 +463,12 @@ class VOMPCController:
             x_next[:, :2],
             obstacles,
             team,
-            self._row_sources(obstacles, team),
+            src,
             G,
             h,
             dt=s.dt,
             passing_angle=s.passing_angle,
         )
-
-    def _sources(self, obstacles: Obstacles, team: TeamPlan | None) -> list[tuple[str, int]]:
-        return list(self._row_sources(obstacles, team).sources)
 
     def oca_rows_along(self, guess: np.ndarray, obstacles: Obstacles, team: TeamPlan | None):
         """The OCA rows of a step, `(N, used)`, from guessed states (eq. 13 along the horizon).
@@ -440,9 +481,12 @@ class VOMPCController:
         `inside`, `v_rel`, `p_rel`, `radius (M,)` and `sources`
         (`vompc_edu.rows.oca_rows_along`, one compiled call).
         """
+        return self._oca_rows(guess, obstacles, team, self._row_sources(obstacles, team))
+
+    def _oca_rows(self, guess, obstacles: Obstacles, team: TeamPlan | None, src: RowSources):
+        """`oca_rows_along` with the step's `RowSources` at hand."""
         Xg = np.ascontiguousarray(guess, dtype=np.float64)
         s = self.settings
-        src = self._row_sources(obstacles, team)
         if not src.count:
             return None
         v_a = np.empty((Xg.shape[0], 2))
@@ -478,10 +522,12 @@ class VOMPCController:
 
     # ---------------------------------------------------------------------- solve
 
-    def _ensure_slots(self, obstacles: Obstacles, team: TeamPlan | None) -> None:
-        need = self._row_sources(obstacles, team).count
-        if need > self.structure.slots:
-            self._build(need)
+    def _ensure_slots(self, obstacles: Obstacles, team: TeamPlan | None) -> RowSources:
+        """The step's `RowSources`, after making room for a row per source."""
+        src = self._row_sources(obstacles, team)
+        if src.count > self.structure.slots:
+            self._build(src.count)
+        return src
 
     def _fallback_units(self) -> list[QPSolver]:
         units = []
@@ -503,9 +549,9 @@ class VOMPCController:
     ) -> StageData:
         """The step's `StageData` (linearisation, references, OCA rows) without solving."""
         x0, t, obstacles = self._check_step(x0, t, obstacles, team)
-        self._ensure_slots(obstacles, team)
+        src = self._ensure_slots(obstacles, team)
         Xg, Ug = self._initial_guess(x0, t)
-        return self._stage(x0, t, Xg, Ug, obstacles, team)[0].copy()
+        return self._stage(x0, t, Xg, Ug, obstacles, team, sources=src)[0].copy()
 
     def _check_step(self, x0, t, obstacles, team) -> tuple[np.ndarray, float, Obstacles]:
         return check_step_arguments(
@@ -548,7 +594,7 @@ class VOMPCController:
             return None if deadline is None else deadline - time.perf_counter()
 
         x0, t, obstacles = self._check_step(x0, t, obstacles, team)
-        self._ensure_slots(obstacles, team)
+        src = self._ensure_slots(obstacles, team)
         t_guess = time.perf_counter()
         Xg, Ug = self._initial_guess(x0, t)
         guess_time = time.perf_counter() - t_guess
@@ -566,7 +612,7 @@ class VOMPCController:
                 break  # no time for another linearisation: keep the last iteration's plan
             t0 = time.perf_counter()
             keep = rows if iteration and s.freeze_rows else None
-            stage, rows = self._stage(x0, t, Xg, Ug, obstacles, team, keep, not iteration)
+            stage, rows = self._stage(x0, t, Xg, Ug, obstacles, team, keep, not iteration, src)
             build_time += time.perf_counter() - t0
             vo_time += self._vo_time
             sol = self.solver.solve(stage, budget(), continued=iteration > 0)
@@ -833,8 +879,7 @@ class VOMPCController:
         used = rows["normals"].shape[1]
         w = np.empty((N, 2))
         self.model.world_velocity_into(X[1:], w)
-        violation = np.matmul(rows["normals"], w[:, :, None]).reshape(N, used)
-        violation -= rows["offsets"]
+        violation = row_violation(rows["normals"], rows["offsets"], w)
         return HalfPlaneRows(
             normals=rows["normals"],
             offsets=rows["offsets"],

@@ -38,6 +38,8 @@ __all__ = [
     "oca_stage_rows",
     "oca_stage_rows_numpy",
     "row_sources",
+    "row_violation",
+    "row_violation_numpy",
     "separation_rows",
     "separation_rows_numpy",
     "settings_row_sources",
@@ -400,6 +402,31 @@ def oca_stage_rows_numpy(normals, offsets, C, e, first: int, G, h) -> None:
     K, M = min(first, normals.shape[0]), normals.shape[1]
     G[:K, :M] = np.matmul(normals[:K], C[:K, 2:])
     h[:K, :M] = offsets[:K] - np.einsum("kmi,ki->km", normals[:K], e[:K, 2:])
+
+
+@_jit
+def _violation_kernel(normals, offsets, velocities, out):
+    for k in range(normals.shape[0]):
+        w0 = velocities[k, 0]
+        w1 = velocities[k, 1]
+        for m in range(normals.shape[1]):
+            out[k, m] = (normals[k, m, 0] * w0 + normals[k, m, 1] * w1) - offsets[k, m]
+
+
+def row_violation(normals, offsets, velocities) -> np.ndarray:
+    """`normals[k, m] @ velocities[k] - offsets[k, m]` of every row `(K, M)` [m/s].
+
+    Positive where the world velocity `velocities (K, 2)` leaves the row's half-plane (the
+    slack it takes); one compiled call.
+    """
+    out = np.empty(offsets.shape)
+    _violation_kernel(normals, offsets, velocities, out)
+    return out
+
+
+def row_violation_numpy(normals, offsets, velocities) -> np.ndarray:
+    """`row_violation` in numpy: the oracle of the kernel."""
+    return np.einsum("kmi,ki->km", normals, velocities) - offsets
 
 
 # ------------------------------------------------------------------------ separation rows

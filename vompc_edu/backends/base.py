@@ -133,7 +133,7 @@ class QPSolver:
         qp = self._assemble(stage)
         self.last_qp = qp
         t1 = time.perf_counter()
-        if not (qp.is_finite() and np.isfinite(stage.x0.sum())):
+        if not (qp.is_finite() and all(map(math.isfinite, stage.x0.tolist()))):
             return self._result("non_finite_input", assemble_time=t1 - t0)
         if self._deadline is not None and t1 >= self._deadline:
             return self._result("time_limit", assemble_time=t1 - t0)

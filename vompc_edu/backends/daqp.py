@@ -209,13 +209,17 @@ class DaqpDirect(QPSolver):
         if opts is None:  # nothing left of the limit
             return None, "time_limit", 0
         if not st.slack_per_row or qp.h.size == 0:
+            if qp.P is self.assembler._P:
+                self.assembler.fill_rows()  # the full QP is read: P, and the rows if any
             return self._solve_full(qp, opts)
         nU = st.n_inputs
         m = qp.h.size
         H, f, bupper, blower, residuals, rows = self._rows(qp)
+        starts_cold = not self.continued
         if self._sense is None or self._sense.size != nU + m:
             self._sense = np.zeros(nU + m, dtype=np.int32)
-        elif not self.continued:
+            starts_cold = True
+        elif starts_cold:
             # a new step starts cold: starting from the guess's active set (the bounds it
             # holds, the rows binding there) cost DAQP 14 % more time on the recorded steps,
             # as DAQP adds a warm set's constraints one at a time; a later iteration of the
@@ -231,7 +235,8 @@ class DaqpDirect(QPSolver):
         # a reference point inside every bound and row, with no active set to continue
         # from, is the common case of a closed loop away from obstacles (79 % of scenario
         # 2's solves end after one DAQP iteration): try the unconstrained optimum first
-        if not violated and not self._sense.any() and strictly_inside(x_ref, bupper, blower):
+        no_active = starts_cold or not self._sense.any()
+        if not violated and no_active and strictly_inside(x_ref, bupper, blower):
             x = self._unconstrained(H, f, bupper, blower, residuals, res)
             if x is not None:
                 self._x = x  # dpotrs's own array, not kept elsewhere
@@ -240,25 +245,28 @@ class DaqpDirect(QPSolver):
                 z[:nU] = x
                 return z, "solved", 0
         rounds = total_iterations = 0
-        cold = False
-        factored = None  # the model holding this solve's H and f
+        cold = False  # whether a warm start DAQP rejected was retried cold
+        factored = None  # the model entry holding this solve's H and f
         factorisations = 0
         while True:
             rounds += 1
             idx = working.nonzero()[0]
             n_w = idx.size
-            entry = self._model_for(-(-max(n_w, 1) // WORKING_CHUNK) * WORKING_CHUNK)
+            if factored is not None and n_w <= factored[1].shape[0]:
+                entry = factored  # the joined rows fit: keep its factor of H
+            else:
+                entry = self._model_for(-(-max(n_w, 1) // WORKING_CHUNK) * WORKING_CHUNK)
             model, Aw, bu, bl, sense = entry[:5]
             rows(idx, Aw[:n_w], bu[nU : nU + n_w])
             fill_working(bupper, blower, self._sense, idx, Aw, bu, bl, sense)
-            if model is factored:
+            if entry is factored:
                 # rows joined within the model's slots: its factor of H and its f hold,
                 # only the rows are transformed again (DAQP's Cholesky of H is most of
                 # an update)
                 model.update(A=Aw, bupper=bu, blower=bl, sense=sense)
             else:
                 model.update(H=H, f=f, A=Aw, bupper=bu, blower=bl, sense=sense)
-                factored = model
+                factored = entry
                 factorisations += 1
             self._model = model
             if rounds > 1:

@@ -175,6 +175,23 @@ def test_kernels_match_their_oracles_on_recorded_stages(recorded):
             _close(X1, X2)
 
 
+def test_slack_per_source_matches_numpy_max_and_first_row():
+    """The step's per-source slack: numpy's max over the horizon (NaN propagating) and
+    the first row."""
+    from vompc_edu.mpc import _slack_per_source_kernel
+
+    rng = np.random.default_rng(9)
+    for horizon, M in [(20, 4), (1, 3), (7, 1)]:
+        slack = np.maximum(rng.normal(size=horizon * M), 0.0)
+        if horizon > 1:
+            slack[rng.integers(1, horizon) * M] = np.nan
+        per_row = slack.reshape(horizon, M)
+        first = np.empty(M)
+        largest = _slack_per_source_kernel(slack, horizon, np.empty(M), first)
+        np.testing.assert_array_equal(largest, per_row.max(axis=0))
+        np.testing.assert_array_equal(first, per_row[0])
+
+
 def test_row_violation_matches_numpy_on_recorded_rows(recorded):
     """The rows' violation on a plan's world velocities, kernel against einsum."""
     from vompc_edu.rows import row_violation, row_violation_numpy

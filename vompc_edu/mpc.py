@@ -92,6 +92,24 @@ def _shift_plan_kernel(plan_X, plan_U, x0, X, U, with_states):
 
 
 @njit(cache=True, error_model="numpy")
+def _slack_per_source_kernel(slack, horizon, largest, first):
+    """Each source's slack [m/s] from the per-row slack `(horizon M,)` (row `k M + m`).
+
+    Its largest over the horizon into `largest (M,)` (NaN propagates, as in numpy's max)
+    and its first row's into `first (M,)`; returns `largest`.
+    """
+    M = first.shape[0]
+    for m in range(M):
+        first[m] = slack[m]
+        largest[m] = slack[m]
+        for k in range(1, horizon):
+            value = slack[k * M + m]
+            if value > largest[m] or value != value:
+                largest[m] = value
+    return largest
+
+
+@njit(cache=True, error_model="numpy")
 def _offset_and_targets_kernel(reference, offset, positions, index, shift, targets):
     """The robot's own reference and its neighbours' targets along the horizon, in place.
 
@@ -679,8 +697,9 @@ class VOMPCController:
             assert U is not None, "the step's found solution has its inputs"
             slack = solution.s if solution.s is not None else np.zeros(self.structure.n_slack)
             if self.structure.slack_per_row and slack.size:
-                per_row = slack.reshape(s.horizon, -1)
-                slack, slack_first = per_row.max(axis=0), per_row[0]
+                slots = slack.size // s.horizon
+                slack_first = np.empty(slots)
+                slack = _slack_per_source_kernel(slack, s.horizon, np.empty(slots), slack_first)
             else:
                 slack_first = slack
             solver_name, backend, objective = solution.solver, solution.backend, solution.objective

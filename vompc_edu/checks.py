@@ -399,8 +399,9 @@ def array(
         raise InputError(
             field, f"must be an array of numbers, got {describe(value)}", source
         ) from None
-    if result.ndim != len(shape) or any(
-        s is not None and s != a for s, a in zip(shape, result.shape, strict=True)
+    if result.shape != shape and (
+        result.ndim != len(shape)
+        or any(s is not None and s != a for s, a in zip(shape, result.shape, strict=True))
     ):
         want = (
             "("

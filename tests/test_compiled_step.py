@@ -178,7 +178,7 @@ def test_kernels_match_their_oracles_on_recorded_stages(recorded):
 def test_slack_per_source_matches_numpy_max_and_first_row():
     """The step's per-source slack: numpy's max over the horizon (NaN propagating) and
     the first row."""
-    from vompc_edu.mpc import _slack_per_source_kernel
+    from vompc_edu.step_kernels import slack_per_source_kernel
 
     rng = np.random.default_rng(9)
     for horizon, M in [(20, 4), (1, 3), (7, 1)]:
@@ -187,7 +187,7 @@ def test_slack_per_source_matches_numpy_max_and_first_row():
             slack[rng.integers(1, horizon) * M] = np.nan
         per_row = slack.reshape(horizon, M)
         first = np.empty(M)
-        largest = _slack_per_source_kernel(slack, horizon, np.empty(M), first)
+        largest = slack_per_source_kernel(slack, horizon, np.empty(M), first)
         np.testing.assert_array_equal(largest, per_row.max(axis=0))
         np.testing.assert_array_equal(first, per_row[0])
 

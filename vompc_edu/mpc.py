@@ -25,7 +25,6 @@ import math
 import time
 
 import numpy as np
-from numba import njit
 
 from vompc_edu import checks
 from vompc_edu.backends import QPSolution, QPSolver, available_solvers, make_solver
@@ -52,6 +51,12 @@ from vompc_edu.rows import (
     settings_row_sources,
 )
 from vompc_edu.settings import MPCSettings
+from vompc_edu.step_kernels import (
+    merit_kernel,
+    offset_and_targets_kernel,
+    shift_plan_kernel,
+    slack_per_source_kernel,
+)
 
 __all__ = [
     "FALLBACK_KINDS",
@@ -69,128 +74,6 @@ _NO_ROWS_3 = np.zeros((1, 0, 2))
 _NO_ROWS_2 = np.zeros((1, 0))
 _NO_RADII = np.zeros(0)
 _NO_TEAM = np.zeros((0, 1, 2))
-
-
-@njit(cache=True, error_model="numpy")
-def _shift_plan_kernel(plan_X, plan_U, x0, X, U, with_states):
-    """The last plan shifted by one step, into `U (N, nu)` and `X (N, nx)`.
-
-    `U = (U_1..U_{N-1}, U_{N-1})` (the last input held) and, with `with_states`,
-    `X = (x0, X_2..X_N)` from the plan's states `(N + 1, nx)`.
-    """
-    N, nu = U.shape
-    for k in range(N):
-        src = k + 1 if k + 1 < N else N - 1
-        for i in range(nu):
-            U[k, i] = plan_U[src, i]
-    if with_states:
-        for i in range(X.shape[1]):
-            X[0, i] = x0[i]
-        for k in range(1, N):
-            for i in range(X.shape[1]):
-                X[k, i] = plan_X[k + 1, i]
-
-
-@njit(cache=True, error_model="numpy")
-def _slack_per_source_kernel(slack, horizon, largest, first):
-    """Each source's slack [m/s] from the per-row slack `(horizon M,)` (row `k M + m`).
-
-    Its largest over the horizon into `largest (M,)` (NaN propagates, as in numpy's max)
-    and its first row's into `first (M,)`; returns `largest`.
-    """
-    M = first.shape[0]
-    for m in range(M):
-        first[m] = slack[m]
-        largest[m] = slack[m]
-        for k in range(1, horizon):
-            value = slack[k * M + m]
-            if value > largest[m] or value != value:
-                largest[m] = value
-    return largest
-
-
-@njit(cache=True, error_model="numpy")
-def _offset_and_targets_kernel(reference, offset, positions, index, shift, targets):
-    """The robot's own reference and its neighbours' targets along the horizon, in place.
-
-    `reference[k, :2] += offset` (the leader's position to the robot's slot); and, for
-    every neighbour `j` (`index[j]` in the team), `targets[k, j] = positions[index[j],
-    k + 1] + shift[0, j]` (its broadcast position plus the offset between the two slots).
-    """
-    for k in range(reference.shape[0]):
-        reference[k, 0] += offset[0]
-        reference[k, 1] += offset[1]
-        for j in range(index.shape[0]):
-            for d in range(2):
-                targets[k, j, d] = positions[index[j], k + 1, d] + shift[0, j, d]
-
-
-@njit(cache=True, error_model="numpy")
-def _merit_kernel(
-    X,
-    v,
-    U,
-    ref,
-    targets,
-    reg,
-    w_position,
-    w_velocity,
-    w_terminal,
-    w_formation,
-    w_regularisation,
-    w_input,
-    w_slack,
-    w_slack_quadratic,
-    normals,
-    offsets,
-    first,
-    centres,
-    radius,
-    with_rows,
-):
-    """The sum of `VOMPCController._merit` on the rollout `X (N+1, nx)`, `v (N, 2)`."""
-    N, nx = v.shape[0], X.shape[1]
-    value = 0.0
-    for k in range(N):
-        x = X[k + 1]
-        dp = (x[0] - ref[k, 0]) ** 2 + (x[1] - ref[k, 1]) ** 2
-        dv = (v[k, 0] - ref[k, 2]) ** 2 + (v[k, 1] - ref[k, 3]) ** 2
-        term = w_position * dp + w_velocity * dv
-        value += w_terminal * term if k == N - 1 else term
-    formation = 0.0
-    for k in range(N):
-        for j in range(targets.shape[1]):
-            formation += (X[k + 1, 0] - targets[k, j, 0]) ** 2
-            formation += (X[k + 1, 1] - targets[k, j, 1]) ** 2
-    regular = 0.0
-    for k in range(N):
-        for i in range(nx):
-            regular += reg[i] * X[k + 1, i] * X[k + 1, i]
-    energy = 0.0
-    for k in range(U.shape[0]):
-        for i in range(U.shape[1]):
-            energy += U[k, i] * U[k, i]
-    value += w_formation * formation + w_regularisation * regular + w_input * energy
-    if with_rows:
-        linear = 0.0
-        square = 0.0
-        M = normals.shape[1]
-        for k in range(min(first, N)):
-            for m in range(M):
-                excess = normals[k, m, 0] * v[k, 0] + normals[k, m, 1] * v[k, 1] - offsets[k, m]
-                if excess > 0.0:
-                    linear += excess
-                    square += excess * excess
-        for k in range(first, N):
-            for m in range(radius.shape[0]):
-                gx = X[k + 1, 0] - centres[k, m, 0]
-                gy = X[k + 1, 1] - centres[k, m, 1]
-                excess = radius[m] - math.sqrt(gx * gx + gy * gy)
-                if excess > 0.0:
-                    linear += excess
-                    square += excess * excess
-        value += w_slack * linear + 0.5 * w_slack_quadratic * square
-    return value
 
 
 class VOMPCController:
@@ -343,12 +226,12 @@ class VOMPCController:
                 U = np.empty((N, self.model.nu))
                 X = np.empty((N, self.model.nx))
                 rollout = self.settings.guess == "rollout"
-                _shift_plan_kernel(self._plan_X, self._plan_U, x0, X, U, not rollout)
+                shift_plan_kernel(self._plan_X, self._plan_U, x0, X, U, not rollout)
                 if rollout:
                     rolled = self._rollout_guess(x0, U)
                     if rolled is not None:
                         return rolled, U
-                    _shift_plan_kernel(self._plan_X, self._plan_U, x0, X, U, True)
+                    shift_plan_kernel(self._plan_X, self._plan_U, x0, X, U, True)
                 return X, U
             if abs(lag) < 1e-12:
                 X = self._plan_X[:N].copy()
@@ -428,12 +311,15 @@ class VOMPCController:
             else:
                 reference[:, :2] = self.leader.position(times)
                 reference[:, 2:] = self.leader.velocity(times)
-            if self.neighbours and team is None:
-                raise ValueError("a controller with neighbours needs the team's predictions")
-            _offset_and_targets_kernel(
+            team_positions = _NO_TEAM
+            if self.neighbours:
+                if team is None:
+                    raise ValueError("a controller with neighbours needs the team's predictions")
+                team_positions = team.positions
+            offset_and_targets_kernel(
                 reference,
                 self.offset,
-                team.positions if self.neighbours else _NO_TEAM,
+                team_positions,
                 self._neighbour_index,
                 self._formation_shift,
                 targets,
@@ -699,7 +585,7 @@ class VOMPCController:
             if self.structure.slack_per_row and slack.size:
                 slots = slack.size // s.horizon
                 slack_first = np.empty(slots)
-                slack = _slack_per_source_kernel(slack, s.horizon, np.empty(slots), slack_first)
+                slack = slack_per_source_kernel(slack, s.horizon, np.empty(slots), slack_first)
             else:
                 slack_first = slack
             solver_name, backend, objective = solution.solver, solution.backend, solution.objective
@@ -771,7 +657,7 @@ class VOMPCController:
             normals, offsets = rows["normals"], rows["offsets"]
             first = min(s.vo_steps, N)
             centres, radius = discs if first < N else (_NO_ROWS_3, _NO_RADII)
-        value = _merit_kernel(
+        value = merit_kernel(
             X,
             v,
             U,

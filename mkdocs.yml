@@ -112,6 +112,7 @@ nav:
       - vompc_edu.backends: api/backends.md
       - vompc_edu.plans: api/plans.md
       - vompc_edu.mpc: api/mpc.md
+      - vompc_edu.step_kernels: api/step_kernels.md
       - vompc_edu.baselines: api/baselines.md
       - vompc_edu.controllers: api/controllers.md
       - vompc_edu.scenario: api/scenario.md

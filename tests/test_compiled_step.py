@@ -128,6 +128,31 @@ def test_condensed_kernel_matches_the_numpy_assembly_on_random_stages(seed, nb):
     assert const == pytest.approx(const2, rel=TOL, abs=TOL)
 
 
+@pytest.mark.parametrize(("nx", "nu"), [(6, 3), (4, 2), (5, 2)])
+def test_the_size_fixed_condensed_kernels_are_the_generic_one(nx, nu):
+    """The entry points with `nx`, `nu` fixed (ASR, double integrator) give the generic
+    kernel's numbers bit for bit; other sizes use the generic one; all match numpy."""
+    from vompc_edu.qp.kernels import CONDENSED_KERNELS, condensed_kernel
+
+    reg = np.zeros(nx)
+    reg[-1] = 1.0
+    st, stage = _random_structure_and_stage(np.random.default_rng(nx), nx=nx, nu=nu, reg=reg)
+    fixed = CondensedAssembler(st)
+    assert fixed._kernel is CONDENSED_KERNELS.get((nx, nu), condensed_kernel)
+    generic = CondensedAssembler(st)
+    generic._kernel = condensed_kernel
+    for rows in (True, False):
+        a = fixed.assemble(stage, rows=rows)
+        b = generic.assemble(stage, rows=rows)
+        fixed.fill_rows()
+        generic.fill_rows()
+        for name in ("P", "q", "G", "h"):
+            np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+        assert a.constant == b.constant
+        np.testing.assert_array_equal(fixed._T, generic._T)
+    _same_qp(fixed.assemble(stage).copy(), fixed.assemble_numpy(stage))
+
+
 @pytest.mark.parametrize("seed", range(3))
 @pytest.mark.parametrize("nb", [0, 2])
 def test_sparse_kernel_matches_the_numpy_assembly_on_random_stages(seed, nb):

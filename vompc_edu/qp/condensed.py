@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from vompc_edu.qp.kernels import (
+    CONDENSED_KERNELS,
     condensed_check,
     condensed_kernel,
     row_residuals,
@@ -49,6 +50,7 @@ class CondensedAssembler:
         self._e_i = np.broadcast_to(np.arange(nx)[None, :, None], (N, nx, nu))
         self._e_j = np.broadcast_to(1 + nu * k + np.arange(nu)[None, None, :], (N, nx, nu))
         self._targets = TrackingTargets(st)
+        self._kernel = CONDENSED_KERNELS.get((nx, nu), condensed_kernel)
         self._reg_idx = np.flatnonzero(st.regularisation > 0)
         reg_w = st.weights.regularisation * st.regularisation[self._reg_idx]
         self._reg_w = np.tile(reg_w, N)
@@ -108,7 +110,7 @@ class CondensedAssembler:
             np.copyto(self._stage_h, stage.h)
             self._pending = (self._stage_G, self._stage_h)
         W, t, const = self._targets(stage)
-        gram00, finite = condensed_kernel(
+        gram00, finite = self._kernel(
             stage.x0,
             stage.A,
             stage.B,

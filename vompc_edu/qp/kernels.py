@@ -13,6 +13,7 @@ import numpy as np
 from numba import njit
 
 __all__ = [
+    "CONDENSED_KERNELS",
     "condensed_check",
     "condensed_kernel",
     "dense_violation",
@@ -105,8 +106,10 @@ def sparse_kernel(
     return const
 
 
-@njit(cache=True, error_model="numpy")
-def condensed_kernel(
+@njit(inline="always", error_model="numpy")
+def _condensed(
+    nx,
+    nu,
     x0,
     A,
     B,
@@ -134,6 +137,10 @@ def condensed_kernel(
 ):
     r"""`CondensedAssembler.assemble` in one pass: the same matrices as its numpy form.
 
+    `nx`, `nu` are the state and input sizes (`condensed_kernel` reads them from `B`; the
+    entry points of `CONDENSED_KERNELS` fix them, which lets the compiler unroll the small
+    matrix loops of the backward pass).
+
     Forward, the prediction matrices `T[k] = [F_k | Gamma_k]` (`propagate`; zero beyond
     column `1 + nu (k + 1)` by causality) and the OCA rows on the inputs. Backward, the
     cost-to-go of the state cost $x_{k+1}^T Q_k x_{k+1} + 2 g_k^T x_{k+1}$ with
@@ -146,7 +153,7 @@ def condensed_kernel(
     into `H_soft` only, not into the input block of `P`. Returns the cost's constant and
     whether every entry written is finite.
     """
-    N, nx, nu = B.shape[0], B.shape[1], B.shape[2]
+    N = B.shape[0]
     nU = N * nu
     # forward: T and the rows
     for k in range(N):
@@ -298,6 +305,185 @@ def condensed_kernel(
 
 
 @njit(cache=True, error_model="numpy")
+def condensed_kernel(
+    x0,
+    A,
+    B,
+    c,
+    C,
+    e,
+    W,
+    target,
+    reg_w,
+    input_diag,
+    M,
+    T,
+    S,
+    sv,
+    P,
+    q,
+    G_rows,
+    h_rows,
+    G,
+    h,
+    H_soft,
+    A_soft,
+    b_soft,
+    with_rows,
+):
+    """`_condensed` for any state and input sizes (read from `B (N, nx, nu)`)."""
+    return _condensed(
+        B.shape[1],
+        B.shape[2],
+        x0,
+        A,
+        B,
+        c,
+        C,
+        e,
+        W,
+        target,
+        reg_w,
+        input_diag,
+        M,
+        T,
+        S,
+        sv,
+        P,
+        q,
+        G_rows,
+        h_rows,
+        G,
+        h,
+        H_soft,
+        A_soft,
+        b_soft,
+        with_rows,
+    )
+
+
+@njit(cache=True, error_model="numpy")
+def condensed_kernel_6x3(
+    x0,
+    A,
+    B,
+    c,
+    C,
+    e,
+    W,
+    target,
+    reg_w,
+    input_diag,
+    M,
+    T,
+    S,
+    sv,
+    P,
+    q,
+    G_rows,
+    h_rows,
+    G,
+    h,
+    H_soft,
+    A_soft,
+    b_soft,
+    with_rows,
+):
+    """`_condensed` with `nx = 6`, `nu = 3` (the ASR's sizes)."""
+    return _condensed(
+        6,
+        3,
+        x0,
+        A,
+        B,
+        c,
+        C,
+        e,
+        W,
+        target,
+        reg_w,
+        input_diag,
+        M,
+        T,
+        S,
+        sv,
+        P,
+        q,
+        G_rows,
+        h_rows,
+        G,
+        h,
+        H_soft,
+        A_soft,
+        b_soft,
+        with_rows,
+    )
+
+
+@njit(cache=True, error_model="numpy")
+def condensed_kernel_4x2(
+    x0,
+    A,
+    B,
+    c,
+    C,
+    e,
+    W,
+    target,
+    reg_w,
+    input_diag,
+    M,
+    T,
+    S,
+    sv,
+    P,
+    q,
+    G_rows,
+    h_rows,
+    G,
+    h,
+    H_soft,
+    A_soft,
+    b_soft,
+    with_rows,
+):
+    """`_condensed` with `nx = 4`, `nu = 2` (the double integrator's sizes)."""
+    return _condensed(
+        4,
+        2,
+        x0,
+        A,
+        B,
+        c,
+        C,
+        e,
+        W,
+        target,
+        reg_w,
+        input_diag,
+        M,
+        T,
+        S,
+        sv,
+        P,
+        q,
+        G_rows,
+        h_rows,
+        G,
+        h,
+        H_soft,
+        A_soft,
+        b_soft,
+        with_rows,
+    )
+
+
+CONDENSED_KERNELS = {(6, 3): condensed_kernel_6x3, (4, 2): condensed_kernel_4x2}
+"""Entry points of `_condensed` with the sizes fixed, by `(nx, nu)`; others use
+`condensed_kernel` (the same numbers, 18 % slower for the ASR's sizes, measured)."""
+
+
+@njit(cache=True, error_model="numpy")
 def rows_kernel(T, G, h, nu, G_rows, h_rows, A_soft, b_soft):
     """The OCA rows on the inputs, `G_rows[kM+m] = G_km Gamma_k`, `h_rows = h_km - G_km F_k`.
 
@@ -385,17 +571,19 @@ def rows_of(T, G, h, idx, A_out, b_out):
         rr = idx[jj]
         k, m = rr // M, rr % M
         L = 1 + nu * (k + 1)
+        row = A_out[jj]
+        for col in range(nU):
+            row[col] = 0.0
         acc = 0.0
+        # the sum over j in the same order as a dot product per column, over contiguous
+        # columns of T (the loop the compiler vectorises)
         for j in range(nx):
-            acc += G[k, m, j] * T[k, j, 0]
+            g = G[k, m, j]
+            acc += g * T[k, j, 0]
+            src = T[k, j]
+            for col in range(1, L):
+                row[col - 1] += g * src[col]
         b_out[jj] = h[k, m] - acc
-        for col in range(1, L):
-            acc = 0.0
-            for j in range(nx):
-                acc += G[k, m, j] * T[k, j, col]
-            A_out[jj, col - 1] = acc
-        for col in range(L - 1, nU):
-            A_out[jj, col] = 0.0
 
 
 @njit(cache=True, error_model="numpy")

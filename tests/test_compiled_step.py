@@ -246,8 +246,16 @@ def test_condensed_check_matches_the_dense_objective_and_residuals(per_row):
         assert value == pytest.approx(qp.objective(z), rel=TOL, abs=TOL)
         assert worst == pytest.approx(max(qp.residuals(z).values()), rel=TOL, abs=TOL)
         assert h_scale == pytest.approx(float(np.max(np.abs(qp.h))), rel=TOL)
+        # the step's one call: the same numbers and the states of `unpack_numpy`
+        both = asm.check_unpack(qp, z, stage)
+        assert both[:4] == (value, worst, h_scale, finite)
+        X, U, s = asm.unpack_numpy(z, stage)
+        _close(both[4], X, "X")
+        np.testing.assert_array_equal(both[5], U)
+        np.testing.assert_array_equal(both[6], s)
     z[0] = np.nan
     assert not asm.check(qp, z)[3]
+    assert not asm.check_unpack(qp, z, stage)[3]
 
 
 @pytest.mark.parametrize("seed", range(3))

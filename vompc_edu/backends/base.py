@@ -154,30 +154,32 @@ class QPSolver:
         if z is None:
             return self._result("no_solution", **timing)
         if isinstance(self.assembler, CondensedAssembler) and qp.P is self.assembler._P:
-            objective, status = self._check_condensed(qp, z)
-        else:
-            status = check_point(qp, z)
-            objective = qp.objective(z) if status == "solved" else math.nan
+            return self._checked_condensed(qp, z, stage, timing)
+        status = check_point(qp, z)
         if status != "solved":
             return self._result(status, **timing)
         X, U, s = self.assembler.unpack(z, stage)
-        return self._result("solved", X=X, U=U, s=s, objective=objective, **timing)
+        return self._result("solved", X=X, U=U, s=s, objective=qp.objective(z), **timing)
 
     def _assemble(self, stage: StageData) -> QuadraticProgram:
         return self.assembler.assemble(stage)
 
-    def _check_condensed(self, qp: QuadraticProgram, z) -> tuple[float, str]:
-        """`check_point` and the objective of the assembler's own condensed QP, from blocks."""
-        z = np.asarray(z, dtype=float)
+    def _checked_condensed(self, qp: QuadraticProgram, z, stage: StageData, timing) -> QPSolution:
+        """The solution `z` of the assembler's own condensed QP, checked.
+
+        `check_point`, the objective and the plan's states from the blocks, in one compiled
+        call (`CondensedAssembler.check_unpack`).
+        """
+        z = np.ascontiguousarray(z, dtype=np.float64)
         if z.shape != (qp.n,):
-            return math.nan, "non_finite_output"
+            return self._result("non_finite_output", **timing)
         assert isinstance(self.assembler, CondensedAssembler), "called for a condensed unit only"
-        objective, worst, scale, finite = self.assembler.check(qp, z)
+        objective, worst, scale, finite, X, U, s = self.assembler.check_unpack(qp, z, stage)
         if not finite:
-            return math.nan, "non_finite_output"
+            return self._result("non_finite_output", **timing)
         if worst > FEASIBILITY_TOL * (1.0 + scale):
-            return math.nan, "infeasible_point"
-        return objective, "solved"
+            return self._result("infeasible_point", **timing)
+        return self._result("solved", X=X, U=U, s=s, objective=objective, **timing)
 
     def _solve_qp(self, qp: QuadraticProgram) -> tuple[np.ndarray | None, str, int | None]:
         raise NotImplementedError

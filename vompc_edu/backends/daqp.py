@@ -115,6 +115,8 @@ class DaqpDirect(QPSolver):
         self._x: np.ndarray | None = None
         self._reference: np.ndarray | None = None
         self._last_qp: QuadraticProgram | None = None
+        self._own_rows: tuple | None = None
+        """`_rows` of this unit's own assemblies (its buffers and their methods)."""
         self.screen_margin = SCREEN_MARGIN
         self.last_rounds = 0
         """Working-set solves of the last solve (1: the first working set held; 0: the
@@ -182,9 +184,12 @@ class DaqpDirect(QPSolver):
         nU = st.n_inputs
         asm = self.assembler
         if qp.P is asm._P:  # this unit's own assembly: its buffers, rows formed on demand
-            H, f, _A, bupper, blower = asm.soft
             if asm.rows_pending:
-                return H, f, bupper, blower, asm.row_residuals, asm.rows_of
+                if self._own_rows is None:  # the same buffers and methods at every step
+                    H, f, _A, bupper, blower = asm.soft
+                    self._own_rows = (H, f, bupper, blower, asm.row_residuals, asm.rows_of)
+                return self._own_rows
+            H, f, _A, bupper, blower = asm.soft
             A, h = _A, bupper[nU:]
         else:
             H = np.ascontiguousarray(qp.P[:nU, :nU])

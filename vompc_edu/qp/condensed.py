@@ -11,6 +11,7 @@ import numpy as np
 from vompc_edu.qp.kernels import (
     CONDENSED_KERNELS,
     condensed_check,
+    condensed_check_states,
     condensed_kernel,
     row_residuals,
     rows_kernel,
@@ -239,6 +240,38 @@ class CondensedAssembler:
             z,
         )
         return value + qp.constant, worst, scale, finite
+
+    def check_unpack(
+        self, qp: QuadraticProgram, z: np.ndarray, stage: StageData
+    ) -> tuple[float, float, float, bool, np.ndarray, np.ndarray, np.ndarray]:
+        """`check` and `unpack` in one compiled call.
+
+        Returns `(objective, largest violation, max |h|, finite, X, U, s)`; `z` must be
+        C-contiguous float64, and `X` is meaningful only where `z` is finite.
+        """
+        st = self.structure
+        nU = st.n_inputs
+        w = st.weights
+        pending = self._pending is not None
+        X = np.empty((st.horizon + 1, st.nx))
+        value, worst, scale, finite = condensed_check_states(
+            self._H_soft,
+            self._q,
+            self._A_soft[:0] if pending else self._A_soft,
+            self._h[:0] if pending else self._h,
+            self._slack_col,
+            nU,
+            w.slack,
+            w.slack_quadratic,
+            self.lb,
+            self.ub,
+            z,
+            self._T,
+            stage.x0,
+            X,
+        )
+        U = z[:nU].reshape(st.horizon, st.nu)
+        return value + qp.constant, worst, scale, finite, X, U, z[nU:].copy()
 
     @property
     def soft(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

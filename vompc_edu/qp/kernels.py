@@ -15,6 +15,7 @@ from numba import njit
 __all__ = [
     "CONDENSED_KERNELS",
     "condensed_check",
+    "condensed_check_states",
     "condensed_kernel",
     "dense_violation",
     "row_residuals",
@@ -614,6 +615,19 @@ def condensed_check(H, f, A, h, slack_col, n_inputs, w_slack, w_slack_quadratic,
             acc += A[r, i] * z[i]
         worst = max(worst, acc - h[r])
         scale = max(scale, abs(h[r]))
+    return value, worst, scale, finite
+
+
+@njit(cache=True, error_model="numpy")
+def condensed_check_states(
+    H, f, A, h, slack_col, n_inputs, w_slack, w_slack_quadratic, lb, ub, z, T, x0, X
+):
+    """`condensed_check`, then (if `z` is finite) `states_kernel` of its inputs into `X`."""
+    value, worst, scale, finite = condensed_check(
+        H, f, A, h, slack_col, n_inputs, w_slack, w_slack_quadratic, lb, ub, z
+    )
+    if finite:
+        states_kernel(T, x0, z[:n_inputs], X)
     return value, worst, scale, finite
 
 

@@ -83,13 +83,17 @@ TARGETS = (
 FLOOR_FACTOR = 1.5
 """make_step (one QP) may cost at most this many times the DAQP solve alone (CPU medians)."""
 
-PAIR_REPS = (8, 20)
+PAIR_REPS = (40, 100)
 """Repetitions (quick, full) of the floor pair: make_step (one QP) and the DAQP floor alone,
 taking turns on every instant with nothing else between them. In the round of every path
 each library step follows a peer (cvxpy, CasADi) whose Python and C code evict the step's
 from the CPU caches, which costs the step's interpreted glue far more than DAQP's small C
 loop; the pair measures what the library adds to the solve in the steady state of a
-control loop. Both ratios are printed; the target is judged on the pair's."""
+control loop. Both ratios are printed; the target is judged on the pair's. The floor's
+instants fall in two groups (six below 140 us, six above 210 us), so its median sits
+between them and moves with few samples: at 8 repetitions the pair's ratio ranged from
+1.18 to 1.52 over fifteen runs of one commit, at 40 from 1.27 to 1.41 over sixteen (the
+pair takes about a second)."""
 
 TEAM_ROBOTS = 30
 TEAM_PER_ROBOT = 1.5e-3

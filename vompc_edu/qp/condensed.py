@@ -215,30 +215,33 @@ class CondensedAssembler:
             P, q, G, h, None, None, self.lb, self.ub, const, self.form, self.layout
         )
 
-    def check(self, qp: QuadraticProgram, z: np.ndarray) -> tuple[float, float, float, bool]:
-        """`(objective, largest violation, max |h|, finite)` of `z` on this assembler's QP.
-
-        The same numbers as `QuadraticProgram.objective` and `residuals`, from the blocks
-        (one compiled call); `qp` must be this assembler's last `assemble`.
-        """
-        nU = self.structure.n_inputs
+    def _check_arguments(self, z: np.ndarray) -> tuple:
+        """The arguments of `condensed_check` for the point `z` on the last assembly."""
         w = self.structure.weights
         # rows left unformed: the caller's slack is each row's residual, so only the
         # objective and the bounds are left to test
         pending = self._pending is not None
-        value, worst, scale, finite = condensed_check(
+        return (
             self._H_soft,
             self._q,
             self._A_soft[:0] if pending else self._A_soft,
             self._h[:0] if pending else self._h,
             self._slack_col,
-            nU,
+            self.structure.n_inputs,
             w.slack,
             w.slack_quadratic,
             self.lb,
             self.ub,
             z,
         )
+
+    def check(self, qp: QuadraticProgram, z: np.ndarray) -> tuple[float, float, float, bool]:
+        """`(objective, largest violation, max |h|, finite)` of `z` on this assembler's QP.
+
+        The same numbers as `QuadraticProgram.objective` and `residuals`, from the blocks
+        (one compiled call); `qp` must be this assembler's last `assemble`.
+        """
+        value, worst, scale, finite = condensed_check(*self._check_arguments(z))
         return value + qp.constant, worst, scale, finite
 
     def check_unpack(
@@ -251,24 +254,9 @@ class CondensedAssembler:
         """
         st = self.structure
         nU = st.n_inputs
-        w = st.weights
-        pending = self._pending is not None
         X = np.empty((st.horizon + 1, st.nx))
         value, worst, scale, finite = condensed_check_states(
-            self._H_soft,
-            self._q,
-            self._A_soft[:0] if pending else self._A_soft,
-            self._h[:0] if pending else self._h,
-            self._slack_col,
-            nU,
-            w.slack,
-            w.slack_quadratic,
-            self.lb,
-            self.ub,
-            z,
-            self._T,
-            stage.x0,
-            X,
+            *self._check_arguments(z), self._T, stage.x0, X
         )
         U = z[:nU].reshape(st.horizon, st.nu)
         return value + qp.constant, worst, scale, finite, X, U, z[nU:].copy()

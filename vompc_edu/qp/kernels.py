@@ -305,178 +305,33 @@ def _condensed(
     return const, finite and math.isfinite(total)
 
 
+# The entry points repeat `_condensed`'s parameter list: the sizes are compile-time
+# constants of the inlined body only where they are literal arguments of its call.
+# fmt: off
 @njit(cache=True, error_model="numpy")
-def condensed_kernel(
-    x0,
-    A,
-    B,
-    c,
-    C,
-    e,
-    W,
-    target,
-    reg_w,
-    input_diag,
-    M,
-    T,
-    S,
-    sv,
-    P,
-    q,
-    G_rows,
-    h_rows,
-    G,
-    h,
-    H_soft,
-    A_soft,
-    b_soft,
-    with_rows,
-):
+def condensed_kernel(x0, A, B, c, C, e, W, target, reg_w, input_diag, M, T, S, sv, P, q,
+                     G_rows, h_rows, G, h, H_soft, A_soft, b_soft, with_rows):
     """`_condensed` for any state and input sizes (read from `B (N, nx, nu)`)."""
-    return _condensed(
-        B.shape[1],
-        B.shape[2],
-        x0,
-        A,
-        B,
-        c,
-        C,
-        e,
-        W,
-        target,
-        reg_w,
-        input_diag,
-        M,
-        T,
-        S,
-        sv,
-        P,
-        q,
-        G_rows,
-        h_rows,
-        G,
-        h,
-        H_soft,
-        A_soft,
-        b_soft,
-        with_rows,
-    )
+    return _condensed(B.shape[1], B.shape[2], x0, A, B, c, C, e, W, target, reg_w,
+                      input_diag, M, T, S, sv, P, q, G_rows, h_rows, G, h, H_soft, A_soft,
+                      b_soft, with_rows)
 
 
 @njit(cache=True, error_model="numpy")
-def condensed_kernel_6x3(
-    x0,
-    A,
-    B,
-    c,
-    C,
-    e,
-    W,
-    target,
-    reg_w,
-    input_diag,
-    M,
-    T,
-    S,
-    sv,
-    P,
-    q,
-    G_rows,
-    h_rows,
-    G,
-    h,
-    H_soft,
-    A_soft,
-    b_soft,
-    with_rows,
-):
+def condensed_kernel_6x3(x0, A, B, c, C, e, W, target, reg_w, input_diag, M, T, S, sv, P, q,
+                         G_rows, h_rows, G, h, H_soft, A_soft, b_soft, with_rows):
     """`_condensed` with `nx = 6`, `nu = 3` (the ASR's sizes)."""
-    return _condensed(
-        6,
-        3,
-        x0,
-        A,
-        B,
-        c,
-        C,
-        e,
-        W,
-        target,
-        reg_w,
-        input_diag,
-        M,
-        T,
-        S,
-        sv,
-        P,
-        q,
-        G_rows,
-        h_rows,
-        G,
-        h,
-        H_soft,
-        A_soft,
-        b_soft,
-        with_rows,
-    )
+    return _condensed(6, 3, x0, A, B, c, C, e, W, target, reg_w, input_diag, M, T, S, sv,
+                      P, q, G_rows, h_rows, G, h, H_soft, A_soft, b_soft, with_rows)
 
 
 @njit(cache=True, error_model="numpy")
-def condensed_kernel_4x2(
-    x0,
-    A,
-    B,
-    c,
-    C,
-    e,
-    W,
-    target,
-    reg_w,
-    input_diag,
-    M,
-    T,
-    S,
-    sv,
-    P,
-    q,
-    G_rows,
-    h_rows,
-    G,
-    h,
-    H_soft,
-    A_soft,
-    b_soft,
-    with_rows,
-):
+def condensed_kernel_4x2(x0, A, B, c, C, e, W, target, reg_w, input_diag, M, T, S, sv, P, q,
+                         G_rows, h_rows, G, h, H_soft, A_soft, b_soft, with_rows):
     """`_condensed` with `nx = 4`, `nu = 2` (the double integrator's sizes)."""
-    return _condensed(
-        4,
-        2,
-        x0,
-        A,
-        B,
-        c,
-        C,
-        e,
-        W,
-        target,
-        reg_w,
-        input_diag,
-        M,
-        T,
-        S,
-        sv,
-        P,
-        q,
-        G_rows,
-        h_rows,
-        G,
-        h,
-        H_soft,
-        A_soft,
-        b_soft,
-        with_rows,
-    )
+    return _condensed(4, 2, x0, A, B, c, C, e, W, target, reg_w, input_diag, M, T, S, sv,
+                      P, q, G_rows, h_rows, G, h, H_soft, A_soft, b_soft, with_rows)
+# fmt: on
 
 
 CONDENSED_KERNELS = {(6, 3): condensed_kernel_6x3, (4, 2): condensed_kernel_4x2}

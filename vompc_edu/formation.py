@@ -379,7 +379,8 @@ class LinePath(LeaderPath):
         return self._velocity_at(_times(t))
 
     def reference_into(self, times: np.ndarray, out: np.ndarray) -> None:  # noqa: D102
-        if times.ndim == 1 and out.flags.c_contiguous:  # the controller's horizon, each step
+        # the controller's horizon at every step (the kernel writes `out` unchecked)
+        if times.ndim == 1 and out.shape == (times.shape[0], 4) and out.flags.c_contiguous:
             _line_reference_kernel(times, self.start, self.mean_velocity, out)
             return
         super().reference_into(times, out)

@@ -255,9 +255,8 @@ class CondensedAssembler:
         st = self.structure
         nU = st.n_inputs
         X = np.empty((st.horizon + 1, st.nx))
-        value, worst, scale, finite = condensed_check_states(
-            *self._check_arguments(z), self._T, stage.x0, X
-        )
+        arguments = (*self._check_arguments(z), self._T, stage.x0, X)
+        value, worst, scale, finite = condensed_check_states(*arguments)
         U = z[:nU].reshape(st.horizon, st.nu)
         return value + qp.constant, worst, scale, finite, X, U, z[nU:].copy()
 

@@ -132,9 +132,7 @@ def execute_notebook(source: Path, dest: Path | None = None) -> float:
     start = time.perf_counter()
     # The kernel's own stdout and stderr (solver banners, transport warnings) stay quiet;
     # cell outputs and errors come through the messaging protocol.
-    client.execute(
-        env=kernel_environment(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
-    )
+    client.execute(env=kernel_environment(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     seconds = time.perf_counter() - start
     _drop_widget_views(nb)
     nb.metadata[STAMP_KEY] = {"stamp": stamp, "seconds": round(seconds, 2)}

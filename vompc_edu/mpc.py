@@ -225,13 +225,11 @@ class VOMPCController:
             if abs(lag - dt) < 1e-9 * max(1.0, abs(t)) + 1e-12:
                 U = np.empty((N, self.model.nu))
                 X = np.empty((N, self.model.nx))
-                rollout = self.settings.guess == "rollout"
-                shift_plan_kernel(self._plan_X, self._plan_U, x0, X, U, not rollout)
-                if rollout:
+                shift_plan_kernel(self._plan_X, self._plan_U, x0, X, U)
+                if self.settings.guess == "rollout":
                     rolled = self._rollout_guess(x0, U)
                     if rolled is not None:
                         return rolled, U
-                    shift_plan_kernel(self._plan_X, self._plan_U, x0, X, U, True)
                 return X, U
             if abs(lag) < 1e-12:
                 X = self._plan_X[:N].copy()
@@ -783,7 +781,7 @@ class VOMPCController:
             return HalfPlaneRows.empty(N)
         used = rows["normals"].shape[1]
         w = np.empty((N, 2))
-        self.model.world_velocity_into(X[1:], w)
+        self.model.world_velocity_into(np.ascontiguousarray(X[1:], dtype=np.float64), w)
         violation = row_violation(rows["normals"], rows["offsets"], w)
         return HalfPlaneRows(
             normals=rows["normals"],

@@ -22,23 +22,22 @@ __all__ = [
 
 
 @njit(cache=True, error_model="numpy")
-def shift_plan_kernel(plan_X, plan_U, x0, X, U, with_states):
+def shift_plan_kernel(plan_X, plan_U, x0, X, U):
     """The last plan shifted by one step, into `U (N, nu)` and `X (N, nx)`.
 
-    `U = (U_1..U_{N-1}, U_{N-1})` (the last input held) and, with `with_states`,
-    `X = (x0, X_2..X_N)` from the plan's states `(N + 1, nx)`.
+    `U = (U_1..U_{N-1}, U_{N-1})` (the last input held) and `X = (x0, X_2..X_N)` from the
+    plan's states `(N + 1, nx)`.
     """
     N, nu = U.shape
     for k in range(N):
         src = k + 1 if k + 1 < N else N - 1
         for i in range(nu):
             U[k, i] = plan_U[src, i]
-    if with_states:
+    for i in range(X.shape[1]):
+        X[0, i] = x0[i]
+    for k in range(1, N):
         for i in range(X.shape[1]):
-            X[0, i] = x0[i]
-        for k in range(1, N):
-            for i in range(X.shape[1]):
-                X[k, i] = plan_X[k + 1, i]
+            X[k, i] = plan_X[k + 1, i]
 
 
 @njit(cache=True, error_model="numpy")

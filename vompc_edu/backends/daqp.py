@@ -257,7 +257,7 @@ class DaqpDirect(QPSolver):
             rounds += 1
             idx = working.nonzero()[0]
             n_w = idx.size
-            if factored is not None and n_w <= factored[1].shape[0]:
+            if factored is not None and n_w <= factored[1].shape[0]:  # its row slots
                 entry = factored  # the joined rows fit: keep its factor of H
             else:
                 entry = self._model_for(-(-max(n_w, 1) // WORKING_CHUNK) * WORKING_CHUNK)

@@ -253,12 +253,11 @@ class CondensedAssembler:
         C-contiguous float64, and `X` is meaningful only where `z` is finite.
         """
         st = self.structure
-        nU = st.n_inputs
         X = np.empty((st.horizon + 1, st.nx))
         arguments = (*self._check_arguments(z), self._T, stage.x0, X)
         value, worst, scale, finite = condensed_check_states(*arguments)
-        U = z[:nU].reshape(st.horizon, st.nu)
-        return value + qp.constant, worst, scale, finite, X, U, z[nU:].copy()
+        U = z[self.layout["u"]].reshape(st.horizon, st.nu)
+        return value + qp.constant, worst, scale, finite, X, U, z[self.layout["s"]].copy()
 
     @property
     def soft(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
